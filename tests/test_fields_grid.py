@@ -341,3 +341,34 @@ def test_configs_instantiate_and_schedules_are_valid(name):
     for step in range(steps):  # every scheduled event runs at a tiny budget
         field.on_step(step, steps)
     assert torch.isfinite(field(x, d)[1]).all()
+
+
+@pytest.mark.parametrize("cls", [OursGrid, Plenoxels])
+def test_pruned_grid_skips_empty_voxels_without_changing_optical_depth(cls):
+    """optical_depth_along skips voxels the mask declares empty; Λ and its inverse must equal
+    the unskipped integral (and Simpson), and one structure must serve many queries."""
+    from methods.fields.grid_optical_depth import GridOpticalDepth
+
+    kwargs = dict(upsample_to=[], upsample_at=[])
+    f = randomize_(cls(AABB, resolution=9, **kwargs), 6).double()
+    live = torch.zeros(9, 9, 9, dtype=torch.bool)
+    live[2:6, 3:8, 1:5] = True  # a live block: most voxels have no live corner
+    f.mask.set(live)
+    assert 0.05 < f.mask.voxel.float().mean() < 0.5
+    rays = rays_through_box(6, 8)
+    near, far, hit = ray_aabb(rays.origins, rays.directions, f.aabb)
+    assert hit.all()
+    t = near[:, None] + (far - near)[:, None] * torch.linspace(0, 1, 7, dtype=torch.float64)
+    along = f.optical_depth_along(rays)
+    full = GridOpticalDepth(f.vertex_sigma(), f.aabb, rays)  # no skipping
+    lam = along(t)
+    torch.testing.assert_close(lam, full(t), rtol=1e-12, atol=1e-12)
+    ref = simpson_optical_depth(f.vertex_sigma().detach(), f.aabb, rays, t)
+    assert torch.allclose(lam.detach(), ref, rtol=1e-6, atol=1e-9)
+    assert float(lam.detach()[:, -1].min()) > 0  # every ray crosses live density
+    tau = lam.detach() - along(near[:, None]).detach()
+    back = along.invert(tau, near, far)
+    lam_near = along(near[:, None]).detach()
+    torch.testing.assert_close(along(back).detach() - lam_near, tau, atol=1e-9, rtol=0)
+    assert bool((back <= t + 1e-9).all())  # the smallest t on flat (empty) stretches
+    torch.testing.assert_close(f.optical_depth(rays, t), lam)

@@ -96,8 +96,14 @@ def _gl2(vertex_sigma, aabb, o, d, a, b, skip=None):
     return half.new_zeros(half.shape).index_put(keep, vals)
 
 
-def _cumulative(vertex_sigma: Tensor, aabb: Tensor, rays: Rays) -> tuple[Tensor, Tensor]:
-    """Crossings ``s`` ``[n, K]`` and Λ at them ``[n, K]`` (Λ(s_0 = 0) = 0)."""
+def _cumulative(vertex_sigma: Tensor, aabb: Tensor, rays: Rays,
+                occupied=None) -> tuple[Tensor, Tensor]:
+    """Crossings ``s`` ``[n, K]`` and Λ at them ``[n, K]`` (Λ(s_0 = 0) = 0).
+
+    ``occupied`` (world points ``[..., 3]`` → bool), when given, must be False only where σ ≡ 0
+    (e.g. a voxel whose 8 vertices are pruned): segments whose midpoint it rejects are not
+    integrated. A crossing segment lies in one voxel, so its midpoint decides for all of it.
+    """
     s = voxel_crossings(rays, aabb, vertex_sigma.shape)
     a, b = s[:, :-1], s[:, 1:]
     o, d = rays.origins[:, None, :], rays.directions[:, None, :]
@@ -105,13 +111,115 @@ def _cumulative(vertex_sigma: Tensor, aabb: Tensor, rays: Rays) -> tuple[Tensor,
     mid = o + (0.5 * (a + b))[..., None] * d
     u_mid = (mid - aabb[0]) / (aabb[1] - aabb[0])
     skip = (b <= a) | ~inside_unit_box(u_mid)
+    if occupied is not None:
+        keep = (~skip).nonzero(as_tuple=True)
+        skip = skip.index_put(keep, ~occupied(mid[keep]))
     seg = _gl2(vertex_sigma, aabb, o, d, a, b, skip)
     cum = torch.cat([seg.new_zeros(seg.shape[0], 1), torch.cumsum(seg, dim=1)], dim=1)
     return s, cum
 
 
+class GridOpticalDepth:
+    """Exact Λ along fixed rays, the per-ray crossing structure built once for many queries.
+
+    An opacity-inversion render asks for Λ at the ray ends, inverts it and asks again at the
+    samples; building the crossings and their cumulative Λ once (with the gradient) serves all.
+
+    Args:
+        vertex_sigma: ``[Rx, Ry, Rz]`` non-negative vertex densities over ``aabb`` (the
+            gradient flows into it).
+        aabb: ``[2, 3]``.
+        rays: ``n_rays`` rays (unit directions, so ``t`` is a distance).
+        occupied: optional test of world points that is False only where σ ≡ 0
+            (see :func:`_cumulative`); such segments are skipped.
+    """
+
+    def __init__(self, vertex_sigma: Tensor, aabb: Tensor, rays: Rays, occupied=None):
+        _check_vertex_sigma(vertex_sigma)
+        self.vertex_sigma, self.aabb, self.rays = vertex_sigma, aabb.to(vertex_sigma), rays
+        self.s, self.cum = _cumulative(vertex_sigma, self.aabb, rays, occupied)
+
+    def __call__(self, t: Tensor) -> Tensor:
+        """Λ(t) = ∫_0^t σ from each ray's origin, ``t`` ``[n_rays, n]`` ≥ 0 (negatives clamped
+        to 0) → ``[n_rays, n]``, non-decreasing in ``t``."""
+        _check_rays_t(self.rays, t)
+        return self._at(self.vertex_sigma, self.s, self.cum, t.clamp_min(0.0))
+
+    def _at(self, vertex_sigma, s, cum, t):
+        k = (torch.searchsorted(s, t.detach().contiguous(), right=True) - 1)
+        k = k.clamp(0, s.shape[1] - 1)
+        s_k = torch.gather(s, 1, k)
+        o, d = self.rays.origins[:, None, :], self.rays.directions[:, None, :]
+        return torch.gather(cum, 1, k) + _gl2(vertex_sigma, self.aabb, o, d, s_k, t)
+
+    @torch.no_grad()
+    def invert(self, tau: Tensor, near: Tensor, far: Tensor) -> Tensor:
+        """The ``t`` in ``[near, far]`` with Λ(t) - Λ(near) = τ (the integrators' convention).
+
+        Args:
+            tau: ``[n_rays, m]`` target optical depths measured from ``near``.
+            near, far: ``[n_rays]``; the result is clamped to ``[near, far]`` (τ beyond
+                Λ(far) - Λ(near) gives ``far``).
+
+        Returns:
+            ``[n_rays, m]`` (no gradient: integrators attach implicit-function gradients).
+            Where σ is 0 on a stretch Λ is flat and the smallest such ``t`` is returned.
+        """
+        _check_rays_t(self.rays, tau, "tau")
+        vertex_sigma, aabb, rays = self.vertex_sigma.detach(), self.aabb, self.rays
+        s, cum = self.s.detach(), self.cum.detach()
+        near_t = near.to(s.dtype)[:, None].clamp_min(0.0)
+        tau = tau + self._at(vertex_sigma, s, cum, near_t)  # from the origin from here on
+        n_seg = s.shape[1] - 1
+        # Segment j covers [s_j, s_{j+1}]; take the first with cum[j + 1] >= tau.
+        j = torch.searchsorted(cum[:, 1:].contiguous(), tau.contiguous(), right=False)
+        j = j.clamp(0, n_seg - 1)
+        a, b = torch.gather(s, 1, j), torch.gather(s, 1, j + 1)
+        base = torch.gather(cum, 1, j)
+        length = b - a
+        # The cubic σ(a + u L), u in [0, 1], from 4 interior samples (Lagrange → monomials).
+        nodes = torch.tensor(CUBIC_NODES, dtype=s.dtype, device=s.device)
+        vander = nodes[:, None] ** torch.arange(4, dtype=s.dtype, device=s.device)
+        o, d = rays.origins[:, None, None, :], rays.directions[:, None, None, :]
+        x = o + (a[..., None] + nodes * length[..., None])[..., None] * d
+        coef = torch.linalg.solve(vander, grid_sigma(vertex_sigma, aabb, x)[..., None])[..., 0]
+        # P(u) = ∫_0^u σ(a + v L) dv / 1 (monomial antiderivative), Λ(a + u L) = base + L P(u).
+        anti = coef / torch.arange(1, 5, dtype=s.dtype, device=s.device)
+        target = tau - base
+
+        def residual(u):
+            pw = u[..., None] ** torch.arange(1, 5, dtype=s.dtype, device=s.device)
+            return length * (anti * pw).sum(-1) - target
+
+        def slope(u):
+            pw = u[..., None] ** torch.arange(0, 4, dtype=s.dtype, device=s.device)
+            return length * (coef * pw).sum(-1)
+
+        total = length * anti.sum(-1)
+        u = (target / total.clamp_min(torch.finfo(s.dtype).tiny)).clamp(0.0, 1.0)
+        lo, hi = torch.zeros_like(u), torch.ones_like(u)
+        tol = torch.clamp(
+            INVERT_TOL * target.abs().clamp_min(1.0),
+            min=INVERT_ULPS * torch.finfo(s.dtype).eps * tau.abs().clamp_min(1.0),
+        )
+        for _ in range(INVERT_MAX_ITERS):
+            f = residual(u)
+            if bool((f.abs() <= tol).all()):
+                break
+            lo = torch.where(f < 0, u, lo)
+            hi = torch.where(f > 0, u, hi)
+            g = slope(u)
+            newton = u - f / torch.where(g > 0, g, torch.ones_like(g))
+            ok = (g > 0) & (newton > lo) & (newton < hi)
+            u = torch.where(f.abs() <= tol, u, torch.where(ok, newton, 0.5 * (lo + hi)))
+        t = a + u * length
+        # τ above the total along the ray: no solution, the ray ends at far.
+        t = torch.where(tau > cum[:, -1:], far[:, None].expand_as(t), t)
+        return torch.minimum(torch.maximum(t, near[:, None]), far[:, None])
+
+
 def grid_optical_depth(vertex_sigma: Tensor, aabb: Tensor, rays: Rays, t: Tensor) -> Tensor:
-    """Exact Λ(t) = ∫_0^t σ from each ray's origin.
+    """Exact Λ(t) = ∫_0^t σ from each ray's origin (one query; see :class:`GridOpticalDepth`).
 
     Args:
         vertex_sigma: ``[Rx, Ry, Rz]`` non-negative vertex densities over ``aabb`` (the
@@ -125,87 +233,18 @@ def grid_optical_depth(vertex_sigma: Tensor, aabb: Tensor, rays: Rays, t: Tensor
     """
     _check_vertex_sigma(vertex_sigma)
     _check_rays_t(rays, t)
-    aabb = aabb.to(vertex_sigma)
-    t = t.clamp_min(0.0)
-    s, cum = _cumulative(vertex_sigma, aabb, rays)
-    k = (torch.searchsorted(s, t.detach().contiguous(), right=True) - 1).clamp(0, s.shape[1] - 1)
-    s_k = torch.gather(s, 1, k)
-    o, d = rays.origins[:, None, :], rays.directions[:, None, :]
-    return torch.gather(cum, 1, k) + _gl2(vertex_sigma, aabb, o, d, s_k, t)
+    return GridOpticalDepth(vertex_sigma, aabb, rays)(t)
 
 
 @torch.no_grad()
 def invert_grid_optical_depth(
     vertex_sigma: Tensor, aabb: Tensor, rays: Rays, tau: Tensor, near: Tensor, far: Tensor
 ) -> Tensor:
-    """The ``t`` in ``[near, far]`` with Λ(t) - Λ(near) = τ (the integrators' convention; Λ as
-    :func:`grid_optical_depth`, from the origin).
-
-    Args:
-        tau: ``[n_rays, m]`` target optical depths measured from ``near``.
-        near, far: ``[n_rays]``; the result is clamped to ``[near, far]`` (τ beyond
-            Λ(far) - Λ(near) gives ``far``).
-
-    Returns:
-        ``[n_rays, m]`` (no gradient: integrators attach implicit-function gradients). Where σ
-        is 0 on a stretch Λ is flat and the smallest such ``t`` is returned.
-    """
+    """The ``t`` in ``[near, far]`` with Λ(t) - Λ(near) = τ (see :meth:`GridOpticalDepth.invert`;
+    Λ as :func:`grid_optical_depth`, from the origin)."""
     _check_vertex_sigma(vertex_sigma)
     _check_rays_t(rays, tau, "tau")
-    aabb = aabb.to(vertex_sigma)
-    s, cum = _cumulative(vertex_sigma, aabb, rays)
-    o1, d1 = rays.origins[:, None, :], rays.directions[:, None, :]
-    near_t = near.to(s.dtype)[:, None].clamp_min(0.0)
-    k_near = (torch.searchsorted(s, near_t.contiguous(), right=True) - 1).clamp(0, s.shape[1] - 1)
-    s_near = torch.gather(s, 1, k_near)
-    lam_near = torch.gather(cum, 1, k_near) + _gl2(vertex_sigma, aabb, o1, d1, s_near, near_t)
-    tau = tau + lam_near  # from the origin from here on
-    n_seg = s.shape[1] - 1
-    # Segment j covers [s_j, s_{j+1}]; take the first with cum[j + 1] >= tau.
-    j = torch.searchsorted(cum[:, 1:].contiguous(), tau.contiguous(), right=False)
-    j = j.clamp(0, n_seg - 1)
-    a, b = torch.gather(s, 1, j), torch.gather(s, 1, j + 1)
-    base = torch.gather(cum, 1, j)
-    length = b - a
-    # The cubic σ(a + u L), u in [0, 1], from 4 interior samples (Lagrange → monomial basis).
-    nodes = torch.tensor(CUBIC_NODES, dtype=s.dtype, device=s.device)
-    vander = nodes[:, None] ** torch.arange(4, dtype=s.dtype, device=s.device)
-    o, d = rays.origins[:, None, None, :], rays.directions[:, None, None, :]
-    x = o + (a[..., None] + nodes * length[..., None])[..., None] * d
-    coef = torch.linalg.solve(vander, grid_sigma(vertex_sigma, aabb, x)[..., None])[..., 0]
-    # P(u) = ∫_0^u σ(a + v L) dv / 1 (monomial antiderivative), Λ(a + u L) = base + L P(u).
-    anti = coef / torch.arange(1, 5, dtype=s.dtype, device=s.device)
-    target = tau - base
-
-    def residual(u):
-        pw = u[..., None] ** torch.arange(1, 5, dtype=s.dtype, device=s.device)
-        return length * (anti * pw).sum(-1) - target
-
-    def slope(u):
-        pw = u[..., None] ** torch.arange(0, 4, dtype=s.dtype, device=s.device)
-        return length * (coef * pw).sum(-1)
-
-    total = length * anti.sum(-1)
-    u = (target / total.clamp_min(torch.finfo(s.dtype).tiny)).clamp(0.0, 1.0)
-    lo, hi = torch.zeros_like(u), torch.ones_like(u)
-    tol = torch.clamp(
-        INVERT_TOL * target.abs().clamp_min(1.0),
-        min=INVERT_ULPS * torch.finfo(s.dtype).eps * tau.abs().clamp_min(1.0),
-    )
-    for _ in range(INVERT_MAX_ITERS):
-        f = residual(u)
-        if bool((f.abs() <= tol).all()):
-            break
-        lo = torch.where(f < 0, u, lo)
-        hi = torch.where(f > 0, u, hi)
-        g = slope(u)
-        newton = u - f / torch.where(g > 0, g, torch.ones_like(g))
-        ok = (g > 0) & (newton > lo) & (newton < hi)
-        u = torch.where(f.abs() <= tol, u, torch.where(ok, newton, 0.5 * (lo + hi)))
-    t = a + u * length
-    # τ above the total along the ray: no solution, the ray ends at far.
-    t = torch.where(tau > cum[:, -1:], far[:, None].expand_as(t), t)
-    return torch.minimum(torch.maximum(t, near[:, None]), far[:, None])
+    return GridOpticalDepth(vertex_sigma, aabb, rays).invert(tau, near, far)
 
 
 def simpson_optical_depth(
@@ -246,6 +285,7 @@ def simpson_optical_depth(
 __all__ = [
     "CUBIC_NODES",
     "GL_NODE",
+    "GridOpticalDepth",
     "INVERT_MAX_ITERS",
     "INVERT_TOL",
     "grid_optical_depth",

@@ -44,7 +44,7 @@ from methods.encodings.grid import (
 )
 from methods.encodings.sh import sh_basis, sh_dim
 from methods.fields.base import Field
-from methods.fields.grid_optical_depth import grid_optical_depth, invert_grid_optical_depth
+from methods.fields.grid_optical_depth import GridOpticalDepth
 from methods.rays import Rays
 
 
@@ -179,13 +179,19 @@ class OursGrid(Field):
         u = self.normalize(x)
         return inside_unit_box(u) if self.mask.all_on else self.mask.occupied(u)
 
+    def optical_depth_along(self, rays: Rays) -> GridOpticalDepth:
+        """Exact Λ along ``rays``, crossings built once for several queries and inversions;
+        voxels where :meth:`occupied` is False (σ ≡ 0) are not integrated."""
+        return GridOpticalDepth(self.vertex_sigma(), self.aabb, rays, occupied=self.occupied)
+
     def optical_depth(self, rays: Rays, t: Tensor) -> Tensor:
         """Exact Λ(t) = ∫_0^t σ ``[n_rays, n]`` (see :mod:`~methods.fields.grid_optical_depth`)."""
-        return grid_optical_depth(self.vertex_sigma(), self.aabb, rays, t)
+        return self.optical_depth_along(rays)(t)
 
     def invert_optical_depth(self, rays: Rays, tau: Tensor, near: Tensor, far: Tensor) -> Tensor:
         """``t`` ``[n_rays, m]`` in [near, far] with Λ(t) - Λ(near) = τ (no gradient)."""
-        return invert_grid_optical_depth(self.vertex_sigma(), self.aabb, rays, tau, near, far)
+        with torch.no_grad():
+            return self.optical_depth_along(rays).invert(tau, near, far)
 
     # ----------------------------------------------------------------------------- training
     def regularizer(self) -> Tensor | None:

@@ -47,7 +47,7 @@ from methods.encodings.grid import (
 )
 from methods.encodings.sh import eval_sh, sh_basis, sh_dim
 from methods.fields.base import Field
-from methods.fields.grid_optical_depth import grid_optical_depth, invert_grid_optical_depth
+from methods.fields.grid_optical_depth import GridOpticalDepth
 from methods.fields.ours_grid import check_points
 from methods.rays import Rays
 
@@ -162,13 +162,19 @@ class Plenoxels(Field):
         """False outside the box and in voxels with no live vertex (σ ≡ 0 there)."""
         return self.mask.occupied(self.normalize(x))
 
+    def optical_depth_along(self, rays: Rays) -> GridOpticalDepth:
+        """Exact Λ along ``rays``, crossings built once for several queries and inversions;
+        voxels where :meth:`occupied` is False (σ ≡ 0) are not integrated."""
+        return GridOpticalDepth(self.vertex_sigma(), self.aabb, rays, occupied=self.occupied)
+
     def optical_depth(self, rays: Rays, t: Tensor) -> Tensor:
         """Exact Λ(t) = ∫_0^t σ ``[n_rays, n]``."""
-        return grid_optical_depth(self.vertex_sigma(), self.aabb, rays, t)
+        return self.optical_depth_along(rays)(t)
 
     def invert_optical_depth(self, rays: Rays, tau: Tensor, near: Tensor, far: Tensor) -> Tensor:
         """``t`` ``[n_rays, m]`` in [near, far] with Λ(t) - Λ(near) = τ (no gradient)."""
-        return invert_grid_optical_depth(self.vertex_sigma(), self.aabb, rays, tau, near, far)
+        with torch.no_grad():
+            return self.optical_depth_along(rays).invert(tau, near, far)
 
     # ----------------------------------------------------------------------------- training
     def _tv(self, grid_cl: Tensor) -> Tensor:

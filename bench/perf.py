@@ -97,11 +97,13 @@ def image_ms(field, integrator, pose, focal_64: float, size: int, aabb, device) 
     return 1000 * (time.perf_counter() - t0)
 
 
-def measure_cell(field_name, integ_name, dataset, train_rays, *, steps, device, peak_gflops):
+def measure_cell(field_name, integ_name, dataset, train_rays, *, steps, device, peak_gflops,
+                 overrides=()):
     from torch.utils.flop_counter import FlopCounterMode
 
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        cfg = compose("bench", overrides=[f"field={field_name}", f"integrator={integ_name}"])
+        cfg = compose("bench", overrides=[f"field={field_name}", f"integrator={integ_name}",
+                                          *overrides])
     field = instantiate(cfg.field.impl, aabb=np.asarray(dataset.aabb).tolist()).to(device)
     integrator = instantiate(cfg.integrator.impl)
     batch_rays = int(cfg.field.optim.batch_rays)
@@ -149,6 +151,9 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--cache-dir", default=".cache/datasets")
     ap.add_argument("-o", "--out", type=Path, default=Path("reports"))
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="Hydra override applied to every cell, e.g. "
+                         "--set integrator.impl.n_density=32 (repeatable)")
     a = ap.parse_args(argv)
     device = resolve_device(a.device)
     if a.threads:
@@ -169,7 +174,7 @@ def main(argv=None) -> int:
         for i in a.integrators.split(","):
             try:
                 rows.append(measure_cell(f, i, dataset, train_rays, steps=a.steps,
-                                         device=device, peak_gflops=peak))
+                                         device=device, peak_gflops=peak, overrides=a.set))
             except Exception as e:  # report and go on: one broken cell must not hide the rest
                 rows.append({"field": f, "integrator": i, "error": f"{type(e).__name__}: {e}"})
             print(pd.DataFrame(rows[-1:]).to_string(index=False, header=len(rows) == 1))
@@ -188,7 +193,8 @@ def main(argv=None) -> int:
           "achieved GFLOP/s = FLOPs of one training step (torch flop counter: matmuls, "
           "forward + backward) / step time. Fields are measured as initialised: pruning, "
           "occupancy updates and coarse-stage masks have not run yet, so empty-space skipping "
-          "is not in these numbers (trained cells' speeds are in the sweep tables).\n\n"
+          "is not in these numbers (trained cells' speeds are in the sweep tables)."
+          + (f" Overrides: `{' '.join(a.set)}`." if a.set else "") + "\n\n"
           + table + "\n")
     (a.out / "perf.md").write_text(md)
     print(table)

@@ -117,6 +117,34 @@ def test_estimator_gradcheck_density_and_colour(integ, train):
     assert _gradcheck(integ, train=train)
 
 
+@pytest.mark.parametrize("train", [False, True])
+def test_refined_spline_gradcheck_with_its_knot_positions_frozen(train, monkeypatch):
+    """Refined knot positions are detached (like NeRF's fine samples): the gradient is exactly
+    that of the estimator with those positions held fixed, and gradcheck holds for it."""
+    import methods.integrators.opacity_inversion as oi
+
+    integ = OursTrapezoid(9, n_density=10, n_refine=8, use_exact=False)
+    field = Volume1DField(profile=GRAD_PROFILE)
+    module = _Render(field, integ, train, seed=3)
+    frozen = []
+    real_refine = oi.refine_knots
+
+    def record(*args, **kwargs):
+        frozen.append(real_refine(*args, **kwargs))
+        return frozen[-1]
+
+    monkeypatch.setattr(oi, "refine_knots", record)
+    out = module()
+    grads = torch.autograd.grad(out.sum(), [field.sigma, field.rgb])
+    monkeypatch.setattr(oi, "refine_knots", lambda *a, **k: frozen[0].clone())
+    out_frozen = module()
+    torch.testing.assert_close(out, out_frozen, rtol=0, atol=0)
+    grads_frozen = torch.autograd.grad(out_frozen.sum(), [field.sigma, field.rgb])
+    for g, gf in zip(grads, grads_frozen, strict=True):
+        torch.testing.assert_close(g, gf)
+    assert _gradcheck(integ, train=train)  # with refine_knots frozen (still patched)
+
+
 def test_ours_gradcheck_through_bisection():
     assert _gradcheck(OursUnbiased(6), train=True, closed_form_inverse=False)
 
@@ -274,3 +302,76 @@ def test_integrator_configs_instantiate_and_render(path):
     out = integ.render(field, rays, near, far, train=False)
     assert out.rgb.shape == (2, 3)
     assert out.color_evals == 2 * cfg.n_color
+
+
+def test_spline_knots_are_stratified_in_their_cells_and_fixed_at_test_time():
+    from methods.integrators.opacity_inversion import spline_knots
+
+    near, far, k = torch.full((4000,), 2.0, dtype=F64), torch.full((4000,), 6.0, dtype=F64), 5
+    even = spline_knots(near, far, k)
+    assert torch.allclose(even[0], torch.tensor([2.0, 3.0, 4.0, 5.0, 6.0], dtype=F64))
+    g = torch.Generator().manual_seed(0)
+    jit = spline_knots(near, far, k, jitter=True, generator=g)
+    assert torch.equal(jit[:, 0], near) and torch.equal(jit[:, -1], far)
+    assert bool((jit[:, 1:] > jit[:, :-1]).all())
+    off = jit[:, 1:-1] - even[:, 1:-1]  # uniform on [-h/2, h/2], h = 1
+    assert float(off.abs().max()) <= 0.5
+    assert abs(float(off.mean())) < 0.02 and abs(float(off.var()) - 1 / 12) < 0.005
+
+
+def test_knot_jitter_changes_training_renders_only():
+    """Spline source (TinyBump has no optical depth): jittered knots in training, fixed at test."""
+    field = TinyBump()
+    rays, near, far = _rays(8)
+    integ = OursTrapezoid(8, n_density=12)
+    a = integ.render(field, rays, near, far, train=True, generator=torch.Generator().manual_seed(1))
+    b = integ.render(field, rays, near, far, train=True, generator=torch.Generator().manual_seed(2))
+    assert not torch.allclose(a.rgb, b.rgb)
+    assert not torch.allclose(a.extras["t"], b.extras["t"])
+    e1 = integ.render(field, rays, near, far, train=False)
+    e2 = integ.render(field, rays, near, far, train=False)
+    assert torch.equal(e1.rgb, e2.rgb)
+    fixed = OursTrapezoid(8, n_density=12, knot_jitter=False)
+    f = fixed.render(field, rays, near, far, train=True, generator=torch.Generator().manual_seed(1))
+    assert torch.equal(f.rgb, e1.rgb)
+
+
+def test_refined_knots_sit_at_opacity_strata_of_the_first_spline():
+    from methods.integrators.inversion import spline_optical_depth
+    from methods.integrators.opacity_inversion import refine_knots, spline_knots
+
+    near, far = torch.tensor([0.0, 0.0], dtype=F64), torch.tensor([4.0, 4.0], dtype=F64)
+    kt = spline_knots(near, far, 5)
+    ks = torch.tensor([[0.0, 0.0, 10.0, 10.0, 10.0], [0.0] * 5], dtype=F64)  # ray 2: empty
+    m = 4
+    t = refine_knots(kt, ks, near, far, m)
+    lam = spline_optical_depth(kt[:1], ks[:1], t[:1])
+    y = -torch.expm1(-lam) / -torch.expm1(-spline_optical_depth(kt[:1], ks[:1], far[:1, None]))
+    centres = (torch.arange(m, dtype=F64) + 0.5) / m
+    torch.testing.assert_close(y[0], centres, atol=1e-10, rtol=0)
+    assert bool(((t[0] > 1.0) & (t[0] < 2.0)).all())  # all inside the rising segment
+    torch.testing.assert_close(t[1], 4.0 * centres)  # no opacity: the same strata in t
+
+
+def test_refined_spline_counts_and_is_closer_to_the_exact_colour():
+    """n_density uniform + n_refine refined knots are counted as density evaluations; on the
+    glass profile (sharp slabs) the refined spline beats the same number of uniform knots."""
+    field = TinyBump(amplitude=40.0)
+    n_rays = 16
+    rays, near, far = _rays(n_rays, miss=4)
+    with torch.no_grad():
+        out = OursTrapezoid(16, n_density=8, n_refine=8).render(field, rays, near, far,
+                                                               train=False)
+    active = int((out.opacity > 0).sum())  # rays with no opacity get no colour evaluation
+    assert 0 < active < n_rays
+    assert out.density_evals == n_rays * (8 + 8) + active * 16
+    glass = Volume1DField(profile="glass")
+    rays, near, far = glass.canonical_rays(1)
+    exact = glass.exact()[0].detach()
+    errors = {}
+    for k, m in [(16, 16), (32, 0)]:
+        with torch.no_grad():
+            o = OursTrapezoid(16, n_density=k, n_refine=m, use_exact=False).render(
+                glass, rays, near, far, train=False)
+        errors[k, m] = (o.rgb[0] - exact).abs().max().item()
+    assert errors[16, 16] < errors[32, 0] / 2, errors

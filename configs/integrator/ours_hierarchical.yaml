@@ -5,4 +5,6 @@ n_color: 32
 impl:
   _target_: methods.integrators.opacity_inversion.OursHierarchical
   n_samples: ${..n_color}
-  n_density: 64
+  n_density: 16         # spline knots equally spread on [near, far] (stratified in training)
+  n_refine: 24          # + knots at opacity strata of that spline (see OpacitySource)
+  knot_jitter: true

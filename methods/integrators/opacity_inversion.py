@@ -9,10 +9,16 @@ y_max carries ∂O/∂Φ directly.
 
 Where O comes from (:class:`OpacitySource`):
   * the field's exact ``optical_depth(rays, t)`` when it has one (inverted by the field's
-    ``invert_optical_depth`` when callable, else by bisection); the IFT needs σ(t) at the
+    ``invert_optical_depth`` when callable, else by bisection; a field may instead offer
+    ``optical_depth_along(rays)``, an object with ``__call__(t)`` and ``invert(tau, near,
+    far)`` whose per-ray structure is built once per render); the IFT needs σ(t) at the
     samples, which costs one density evaluation per sample, and only when gradients are on;
   * otherwise a piecewise-linear density spline through ``n_density`` density-only samples at
-    equally spaced knots on [near, far] (exact Λ of the spline, closed-form inversion).
+    knots on [near, far] (exact Λ of the spline, closed-form inversion). The end knots sit at
+    near and far; in training the interior knots are stratified (knot k uniform in
+    [near + (k - ½)h, near + (k + ½)h], h = (far - near)/(K - 1)), so that, as with NeRF's
+    stratified quadrature, the field is supervised everywhere along the ray and not only at K
+    fixed depths; at test time they are equally spaced.
 
 Rays with y_max exactly 0 (nothing along them, e.g. all points outside ``occupied``) get colour 0
 without any colour evaluation; their depth is 0.
@@ -50,6 +56,53 @@ from methods.rays import Rays
 EMPTY_RAY_OPACITY = 0.0
 
 
+def spline_knots(near: Tensor, far: Tensor, k: int, *, jitter: bool = False,
+                 generator: torch.Generator | None = None) -> Tensor:
+    """``k`` increasing knots ``[n_rays, k]`` from ``near`` to ``far`` (both ``[n_rays]``).
+
+    Equally spaced; with ``jitter`` each interior knot is uniform in its own cell of width
+    (far - near)/(k - 1) centred on its equally spaced position (cells do not overlap, so the
+    knots stay sorted). The end knots are always near and far.
+
+    Example:
+        >>> spline_knots(torch.tensor([0.0]), torch.tensor([4.0]), 5)
+        tensor([[0., 1., 2., 3., 4.]])
+    """
+    u = torch.linspace(0.0, 1.0, k, dtype=near.dtype, device=near.device).expand(len(near), k)
+    if jitter and k > 2:
+        shift = torch.rand(len(near), k - 2, generator=generator, dtype=near.dtype)
+        shift = (shift.to(near.device) - 0.5) / (k - 1)
+        u = torch.cat([u[:, :1], u[:, 1:-1] + shift, u[:, -1:]], -1)
+    return near[:, None] + (far - near)[:, None] * u
+
+
+def refine_knots(knots_t: Tensor, knots_sigma: Tensor, near: Tensor, far: Tensor, m: int, *,
+                 jitter: bool = False, generator: torch.Generator | None = None) -> Tensor:
+    """``m`` more knot positions ``[n_rays, m]`` where a first density spline has its opacity.
+
+    One position per stratum of equal opacity of the spline through (``knots_t``,
+    ``knots_sigma``): t = O_1^{-1}(Y), Y uniform in the stratum when ``jitter``, else its
+    centre. A spline through the union of both knot sets resolves a surface that the first one
+    smears over a whole knot interval. Rays whose first spline has no opacity get the same
+    strata in t instead (uniform on [near, far]), so that density the first knots missed can
+    still be found.
+
+    The positions are detached, as NeRF's fine samples are: they say where σ is sampled, and
+    the spline stays differentiable in σ at every knot. (Attaching the implicit-function
+    gradient to them as well, so that the gradient flows through the field's spatial
+    derivative at these knots, made nerf on lego_truck train to 18.9 dB instead of 29.4 dB
+    at the standard budget, and 1.6× slower.)
+    """
+    with torch.no_grad():
+        sigma = knots_sigma.detach()
+        _, levels = stratified_fractions(len(near), m, jitter=jitter, generator=generator,
+                                         dtype=near.dtype, device=near.device)
+        lam_far = spline_optical_depth(knots_t, sigma, far[:, None])[:, 0]
+        t = invert_spline(knots_t, sigma, levels_to_tau(levels, lam_far))
+        t_uniform = near[:, None] + (far - near)[:, None] * levels
+        return torch.where((lam_far > 0)[:, None], t, t_uniform)
+
+
 def _needs_grad(field, *tensors: Tensor) -> bool:
     if not torch.is_grad_enabled():
         return False
@@ -64,10 +117,16 @@ class OpacitySource:
     Args:
         field: the field; ``use_exact=None`` uses its ``optical_depth`` when it has one.
         n_density: knots K of the density spline (when no exact optical depth is used).
+        jitter: stratify the spline's interior knots (training); False: equally spaced.
+        generator: random source of the jitter.
+        n_refine: extra knots at opacity quantiles of the first spline (:func:`refine_knots`);
+            the spline then runs through all n_density + n_refine knots.
     """
 
     def __init__(self, field, rays: Rays, near: Tensor, far: Tensor, *, n_density: int,
-                 use_exact: bool | None = None, bisection_tol: float = BISECTION_TOL):
+                 use_exact: bool | None = None, bisection_tol: float = BISECTION_TOL,
+                 jitter: bool = False, generator: torch.Generator | None = None,
+                 n_refine: int = 0):
         if near.shape != (len(rays),) or far.shape != near.shape:
             raise ValueError(
                 f"near/far must be [n_rays={len(rays)}], got {tuple(near.shape)}, "
@@ -78,20 +137,33 @@ class OpacitySource:
         self.bisection_tol = bisection_tol
         self.density_evals = 0
         self.optical_depth_calls = 0
+        self._along = None
         if self.exact:
-            # One call for both ends: exact optical depths rebuild per-ray structure per call.
-            ends = field.optical_depth(rays, torch.stack([near, far], dim=-1))
+            # A field that builds per-ray structure for its exact Λ (grid crossings) may offer
+            # optical_depth_along(rays): built once, it serves the ends, the inversion and the
+            # samples. Otherwise one call serves both ends.
+            along = getattr(field, "optical_depth_along", None)
+            if callable(along):
+                self._along = along(rays)
+            ends = self._depth(torch.stack([near, far], dim=-1))
             self.lam_near = ends[:, 0]
             self.lam_far = ends[:, 1] - self.lam_near
             self.optical_depth_calls += 1
         else:
             if n_density < 2:
                 raise ValueError(f"the density spline needs n_density >= 2 knots, got {n_density}")
-            u = torch.linspace(0.0, 1.0, n_density, dtype=near.dtype, device=near.device)
-            self.knots_t = near[:, None] + (far - near)[:, None] * u
-            s = query_field(field, rays, self.knots_t, color=False)
-            self.knots_sigma = s.sigma
+            knots_t = spline_knots(near, far, n_density, jitter=jitter, generator=generator)
+            s = query_field(field, rays, knots_t, color=False)
+            knots_sigma = s.sigma
             self.density_evals += s.density_evals
+            if n_refine > 0:
+                t_ref = refine_knots(knots_t, knots_sigma, near, far, n_refine, jitter=jitter,
+                                     generator=generator)
+                s = query_field(field, rays, t_ref, color=False)
+                self.density_evals += s.density_evals
+                knots_t, order = torch.sort(torch.cat([knots_t, t_ref], -1), -1)
+                knots_sigma = torch.cat([knots_sigma, s.sigma], -1).gather(-1, order)
+            self.knots_t, self.knots_sigma = knots_t, knots_sigma
             self.lam_far = spline_optical_depth(self.knots_t, self.knots_sigma, far[:, None])[:, 0]
 
     @property
@@ -99,17 +171,25 @@ class OpacitySource:
         """Opacity of the whole ray ``[n_rays]`` (differentiable)."""
         return -torch.expm1(-self.lam_far)
 
+    def _depth(self, t: Tensor) -> Tensor:
+        if self._along is not None:
+            return self._along(t)
+        return self.field.optical_depth(self.rays, t)
+
     def lam(self, t: Tensor) -> Tensor:
         """Λ(t) - Λ(near) ``[n_rays, m]``, differentiable in the field's parameters."""
         if self.exact:
             self.optical_depth_calls += 1
-            return self.field.optical_depth(self.rays, t) - self.lam_near[:, None]
+            return self._depth(t) - self.lam_near[:, None]
         return spline_optical_depth(self.knots_t, self.knots_sigma, t)
 
     def invert(self, tau: Tensor) -> Tensor:
         """t ``[n_rays, m]`` with Λ(t) - Λ(near) = τ (no gradient)."""
         if not self.exact:
             return invert_spline(self.knots_t, self.knots_sigma, tau)
+        if self._along is not None and hasattr(self._along, "invert"):
+            with torch.no_grad():
+                return self._along.invert(tau.detach(), self.near, self.far).detach()
         inverse = getattr(self.field, "invert_optical_depth", None)
         if callable(inverse):
             with torch.no_grad():
@@ -164,21 +244,32 @@ class OpacityInversion(Integrator):
         n_density: knots K of the density spline when the field has no exact optical depth.
         use_exact: None = exact optical depth when the field has it; False forces the spline.
         bisection_tol: bracket width of the bisection inverse (units of t).
+        knot_jitter: stratify the spline's interior knots in training (see
+            :func:`spline_knots`); False keeps them equally spaced always.
+        n_refine: knots added at opacity quantiles of the n_density-knot spline
+            (:func:`refine_knots`); 0: the spline has n_density equally spread knots.
     """
 
     name = "opacity_inversion"
 
     def __init__(self, n_samples: int = 16, n_density: int = 64, use_exact: bool | None = None,
-                 bisection_tol: float = BISECTION_TOL):
+                 bisection_tol: float = BISECTION_TOL, knot_jitter: bool = True,
+                 n_refine: int = 0):
         if n_samples < 1:
             raise ValueError(f"{self.name}: n_samples must be >= 1, got {n_samples}")
-        self.n_samples, self.n_density = n_samples, n_density
+        if n_refine < 0:
+            raise ValueError(f"{self.name}: n_refine must be >= 0, got {n_refine}")
+        self.n_samples, self.n_density, self.n_refine = n_samples, n_density, n_refine
         self.use_exact, self.bisection_tol = use_exact, bisection_tol
+        self.knot_jitter = knot_jitter
 
-    def _source(self, field, rays, near, far) -> OpacitySource:
+    def _source(self, field, rays, near, far, *, train: bool = False,
+                generator: torch.Generator | None = None) -> OpacitySource:
         near, far = field_ray_bounds(field, rays, near, far)
         return OpacitySource(field, rays, near, far, n_density=self.n_density,
-                             use_exact=self.use_exact, bisection_tol=self.bisection_tol)
+                             use_exact=self.use_exact, bisection_tol=self.bisection_tol,
+                             jitter=train and self.knot_jitter, generator=generator,
+                             n_refine=self.n_refine)
 
     def _out(self, src: OpacitySource, rgb, depth, color_evals, rays, t, y) -> RenderOut:
         return RenderOut(
@@ -209,14 +300,15 @@ class OursTrapezoid(OpacityInversion):
     name = "ours_trapezoid"
 
     def __init__(self, n_samples: int = 16, n_density: int = 64, use_exact: bool | None = None,
-                 bisection_tol: float = BISECTION_TOL):
+                 bisection_tol: float = BISECTION_TOL, knot_jitter: bool = True,
+                 n_refine: int = 0):
         if n_samples < 2:
             raise ValueError(f"ours_trapezoid: n_samples must be >= 2, got {n_samples}")
-        super().__init__(n_samples, n_density, use_exact, bisection_tol)
+        super().__init__(n_samples, n_density, use_exact, bisection_tol, knot_jitter, n_refine)
 
     def render(self, field, rays: Rays, near: Tensor, far: Tensor, *, train: bool,
                generator: torch.Generator | None = None) -> RenderOut:
-        src = self._source(field, rays, near, far)
+        src = self._source(field, rays, near, far, train=train, generator=generator)
         frac = trapezoid_fractions(len(rays), self.n_samples, dtype=near.dtype,
                                    device=near.device)
         t = src.place(frac)
@@ -246,7 +338,7 @@ class OursUnbiased(OpacityInversion):
 
     def render(self, field, rays: Rays, near: Tensor, far: Tensor, *, train: bool,
                generator: torch.Generator | None = None) -> RenderOut:
-        src = self._source(field, rays, near, far)
+        src = self._source(field, rays, near, far, train=train, generator=generator)
         edges, levels = stratified_fractions(len(rays), self.n_samples, jitter=train,
                                              generator=generator, dtype=near.dtype,
                                              device=near.device)
@@ -283,12 +375,14 @@ class OursHierarchical(OpacityInversion):
     name = "ours_hierarchical"
 
     def __init__(self, n_samples: int = 32, n_density: int = 64,
-                 bisection_tol: float = BISECTION_TOL):
-        super().__init__(n_samples, n_density, use_exact=False, bisection_tol=bisection_tol)
+                 bisection_tol: float = BISECTION_TOL, knot_jitter: bool = True,
+                 n_refine: int = 0):
+        super().__init__(n_samples, n_density, use_exact=False, bisection_tol=bisection_tol,
+                         knot_jitter=knot_jitter, n_refine=n_refine)
 
     def render(self, field, rays: Rays, near: Tensor, far: Tensor, *, train: bool,
                generator: torch.Generator | None = None) -> RenderOut:
-        src = self._source(field, rays, near, far)
+        src = self._source(field, rays, near, far, train=train, generator=generator)
         n = self.n_samples
         edges, levels = stratified_fractions(len(rays), n, jitter=train, generator=generator,
                                              dtype=near.dtype, device=near.device)
@@ -311,6 +405,8 @@ class OursHierarchical(OpacityInversion):
 
 __all__ = [
     "EMPTY_RAY_OPACITY",
+    "spline_knots",
+    "refine_knots",
     "OpacitySource",
     "OpacityInversion",
     "OursTrapezoid",

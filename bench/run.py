@@ -65,17 +65,63 @@ def resolve_progress(value) -> bool:
 
 
 def resolve_steps(cfg: DictConfig) -> int:
-    """Training steps: ``budget.steps`` if set, else the field's schedule for this budget."""
+    """Training steps: ``budget.steps`` if set; for a wall-time budget (``budget.wall_s``) the
+    steps calibrated from a reference record (:func:`wall_time_steps`); else the field's
+    schedule for this budget."""
     if cfg.budget.get("steps") is not None:
         return int(cfg.budget.steps)
+    if cfg.budget.get("wall_s") is not None:
+        return wall_time_steps(cfg)[0]
+    return field_steps(cfg, cfg.budget.name)
+
+
+def field_steps(cfg: DictConfig, budget_name: str) -> int:
     per_field = cfg.field.get("steps") or {}
-    if cfg.budget.name not in per_field:
+    if budget_name not in per_field:
         raise ValueError(
-            f"field {cfg.field.name!r} has no step count for budget {cfg.budget.name!r}: add "
-            f"'steps: {{{cfg.budget.name}: N}}' to configs/field/{cfg.field.name}.yaml or set "
+            f"field {cfg.field.name!r} has no step count for budget {budget_name!r}: add "
+            f"'steps: {{{budget_name}: N}}' to configs/field/{cfg.field.name}.yaml or set "
             f"budget.steps=N"
         )
-    return int(per_field[cfg.budget.name])
+    return int(per_field[budget_name])
+
+
+def wall_time_steps(cfg: DictConfig) -> tuple[int, dict]:
+    """Steps that make this cell train for about ``budget.wall_s`` seconds, and their source.
+
+    Equal wall time with each method's whole schedule (learning-rate decay, upsampling,
+    pruning: all fractions of the step count) needs the step count up front, so it is scaled
+    from the same cell's measured run at the reference budget: steps = round(ref_steps ·
+    wall_s / ref_train_s). The reference is the ok record under ``budget.calibrate_from``
+    whose scene, field, integrator, seed and device equal this cell's and whose budget is
+    ``budget.reference``; its training time must come from the same machine and launcher
+    settings. The cell's own train_s is recorded as measured, so any drift shows.
+    """
+    b = cfg.budget
+    root = Path(str(b.get("calibrate_from") or ""))
+    ref_budget = str(b.get("reference") or "")
+    if not root.parts or not ref_budget:
+        raise ValueError("budget.wall_s needs budget.calibrate_from (a results dir of the "
+                         "equal-steps sweep) and budget.reference (its budget name)")
+    want = OmegaConf.to_container(cfg, resolve=True)
+    want["field"].pop("steps", None)
+    device = resolve_device(cfg.device)
+    records, _ = R.find_records(root / str(cfg.scene.name)) if root.exists() else ([], [])
+    for rec in records:
+        c = rec["config"]
+        if (rec["status"] == R.STATUS_OK and c["budget"]["name"] == ref_budget
+                and c["field"] == want["field"] and c["integrator"] == want["integrator"]
+                and c["scene"] == want["scene"] and c["seed"] == want["seed"]
+                and c["device"] == device):
+            ref_steps, ref_s = int(rec["train"]["steps_done"]), float(rec["timing"]["train_s"])
+            steps = max(1, round(ref_steps * float(b.wall_s) / ref_s))
+            return steps, {"record": rec["cell"], "steps": ref_steps, "train_s": ref_s}
+    raise ValueError(
+        f"budget.wall_s: no ok record of {cfg.field.name} x {cfg.integrator.name} "
+        f"(n_color={cfg.integrator.get('n_color')}, seed={cfg.seed}, {device}) at budget "
+        f"{ref_budget!r} under {root}/{cfg.scene.name}: run that sweep first (its "
+        f"results_dir must be budget.calibrate_from) or set budget.steps=N"
+    )
 
 
 def identity_config(cfg: DictConfig, device: str) -> dict:
@@ -223,6 +269,8 @@ def run_cell(cfg: DictConfig) -> dict:
                 "density_evals_per_ray": tr.density_evals_per_ray,
                 "color_evals_per_ray": tr.color_evals_per_ray,
             }
+            if cfg.budget.get("wall_s") is not None and cfg.budget.get("steps") is None:
+                rec["train"]["calibrated_from"] = wall_time_steps(cfg)[1]
 
             phase = "evaluate"
             t0 = time.perf_counter()

@@ -35,6 +35,9 @@ def test_field_config_instantiates_and_evaluates(field):
         assert key in cfg.field.optim, f"configs/field/{field}.yaml: optim.{key} missing"
     for budget in names("budget"):
         b = compose_bench(f"field={field}", f"budget={budget}")
+        if b.budget.get("wall_s") is not None:  # steps scaled from a reference budget's record
+            assert b.budget.reference in cfg.field.steps
+            continue
         assert resolve_steps(b) >= 1
     module = instantiate(cfg.field.impl, aabb=AABB)
     x = torch.rand(50, 3) * 2 - 1

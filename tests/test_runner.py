@@ -155,3 +155,29 @@ def test_joblib_parallel_launcher_splits_threads(tmp_path):
     recs = records(tmp_path)
     assert len(recs) == 2
     assert all(r["machine"]["torch_threads"] == max(1, (os.cpu_count() or 1) // 2) for r in recs)
+
+
+def test_equal_wall_time_budget_scales_steps_from_the_reference_record(tmp_path):
+    ref_dir, wall_dir = tmp_path / "ref", tmp_path / "wall"
+    nvs_bench(ref_dir, FIELD, "integrator=quadrature")
+    (ref,) = records(ref_dir)
+    wall_s = 0.5
+    expected = max(1, round(15 * wall_s / ref["timing"]["train_s"]))
+    tiny = [o for o in TINY if not o.startswith("budget")]
+    cmd = [sys.executable, "-m", "bench.run", *tiny, FIELD, "integrator=quadrature",
+           "budget=equal_time", "budget.reference=smoke", f"budget.wall_s={wall_s}",
+           f"budget.calibrate_from={ref_dir / 'results'}", "budget.test_views=1",
+           f"results_dir={wall_dir / 'results'}", f"cache_dir={_CACHE['dir']}"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    (rec,) = records(wall_dir)
+    assert rec["status"] == "ok" and rec["budget"] == "equal_time"
+    assert rec["train"]["steps"] == expected == rec["config"]["train_steps"]
+    assert rec["train"]["calibrated_from"] == {
+        "record": ref["cell"], "steps": 15, "train_s": ref["timing"]["train_s"]}
+    # a cell with no reference record fails with the fix in its error; the sweep goes on
+    cmd[cmd.index("integrator=quadrature")] = "integrator=ours_unbiased"
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    failed = [r for r in records(wall_dir) if r["integrator"] == "ours_unbiased"]
+    assert failed[0]["status"] == "failed" and "run that sweep first" in failed[0]["error"]

@@ -1,6 +1,7 @@
 # @package _global_
 # Equal-cost integrator study: PSNR against colour evaluations per ray for nerf and a grid
-# field, every integrator, at equal steps. (Equal wall time: add budget.time_limit_s=S.)
+# field, every integrator, at equal steps (experiment=equal_time then reruns them at equal wall
+# time, calibrated from these records).
 defaults:
   - override /scene: lego_truck
   - override /budget: quick

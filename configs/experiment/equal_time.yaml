@@ -1,0 +1,21 @@
+# @package _global_
+# Equal-wall-time integrator study: the equal_cost cells again, each trained for about
+# budget.wall_s seconds (steps scaled from its equal-steps record in results/equal_cost, so
+# run experiment=equal_cost first, with the same launcher settings).
+defaults:
+  - override /scene: lego_truck
+  - override /budget: equal_time
+
+results_dir: results/equal_time
+
+hydra:
+  sweeper:
+    params:
+      field: nerf,ours_grid
+      integrator: quadrature,hierarchical,ours_trapezoid,ours_unbiased,ours_hierarchical
+      integrator.n_color: 4,8,16,32,64
+  callbacks:
+    report:
+      _target_: bench.report.ReportCallback
+      name: equal_time
+      out_dir: reports

@@ -88,10 +88,29 @@ def scene_table(df: pd.DataFrame) -> str:
         cols.insert(2, "n_color")
         fmt = fmt[:2] + (".0f",) + fmt[2:]
         order.append("n_color")
+    if df.seed.nunique() > 1:
+        cols.insert(len(order), "seed")
+        fmt = fmt[: len(order)] + (".0f",) + fmt[len(order):]
+        order.append("seed")
     t = df.sort_values(order)[cols].rename(columns={
         "psnr": "PSNR", "ssim": "SSIM", "train_s": "train s", "render_ms": "render ms/img",
         "color_evals": "colour evals/ray", "density_evals": "density evals/ray",
     })
+    return t.to_markdown(index=False, floatfmt=fmt)
+
+
+def seed_mean_table(ok: pd.DataFrame) -> str | None:
+    """Mean ± sample standard deviation over seeds of each configuration that ran several."""
+    keys = ["field", "integrator"] + (["n_color"] if budget_swept(ok) else [])
+    g = ok.groupby(keys, dropna=False)
+    if int(g.seed.nunique().max()) < 2:
+        return None
+    t = g.agg(seeds=("seed", "nunique"), psnr=("psnr", "mean"), psnr_std=("psnr", "std"),
+              ssim=("ssim", "mean"), train_s=("train_s", "mean"),
+              train_s_std=("train_s", "std")).reset_index()
+    t = t.rename(columns={"psnr": "PSNR mean", "psnr_std": "PSNR std", "ssim": "SSIM mean",
+                          "train_s": "train s mean", "train_s_std": "train s std"})
+    fmt = ("",) * len(keys) + (".0f", ".2f", ".2f", ".4f", ".1f", ".1f")
     return t.to_markdown(index=False, floatfmt=fmt)
 
 
@@ -230,6 +249,9 @@ def write_report(results_dir: Path, out: Path, title: str | None = None,
         for scene, g in df.groupby("scene"):
             lines += [f"## Scene `{scene}`", "", scene_table(g), ""]
             ok = g[g.status == STATUS_OK]
+            means = seed_mean_table(ok) if not ok.empty else None
+            if means:
+                lines += ["Mean over seeds (std: sample standard deviation):", "", means, ""]
             if ok.integrator.nunique() > 1 and ok.field.nunique() > 1 and not budget_swept(ok):
                 lines += ["PSNR, field × integrator:", "", pivot_table(ok, "psnr"), ""]
             if not ok.empty:

@@ -9,12 +9,13 @@ from bench.results import SCHEMA_VERSION, config_hash, write_json_atomic
 
 
 def make_record(root: Path, field: str, integrator: str, psnr: float | None, n_color: int = 16,
-                error: str = "") -> None:
+                error: str = "", seed: int = 0) -> None:
     config = {"field": {"name": field}, "integrator": {"name": integrator, "n_color": n_color},
-              "seed": 0}
+              "seed": seed}
     rec = {
-        "schema_version": SCHEMA_VERSION, "cell": f"{field}-{integrator}-{n_color}",
-        "scene": "toy", "field": field, "integrator": integrator, "budget": "smoke", "seed": 0,
+        "schema_version": SCHEMA_VERSION,
+        "cell": f"{field}-{integrator}-{n_color}" + (f"-s{seed}" if seed else ""),
+        "scene": "toy", "field": field, "integrator": integrator, "budget": "smoke", "seed": seed,
         "config": config, "config_hash": config_hash(config),
         "status": "ok" if psnr is not None else "failed",
         "timing": {"train_s": 1.0, "render_s_per_image": 0.01},
@@ -71,3 +72,19 @@ def test_corrupt_record_is_listed_not_read(tmp_path):
     text = out.read_text()
     assert "1 cells (1 ok, 0 failed)" in text and "Invalid records (ignored)" in text
     assert report.main([str(results), "-o", str(out), "--strict"]) == 1
+
+
+def test_several_seeds_get_a_seed_column_and_a_mean_table(tmp_path):
+    results = tmp_path / "results"
+    for seed, psnr in enumerate((20.0, 21.0, 23.0)):
+        make_record(results, "nerf", "quadrature", psnr, seed=seed)
+    make_record(results, "nerf", "ours_trapezoid", 19.0)
+    out = tmp_path / "seeds.md"
+    assert report.main([str(results), "-o", str(out)]) == 0
+    text = out.read_text()
+    assert "| seed |" in text.replace("  ", " ").replace("  ", " ")
+    assert "Mean over seeds" in text
+    # quadrature: mean 21.33, sample std 1.53; ours_trapezoid ran one seed (std undefined)
+    row = next(line for line in text.splitlines()
+               if line.startswith("| nerf") and "|       3 |" in line)
+    assert "21.33" in row and "1.53" in row

@@ -1,0 +1,20 @@
+# @package _global_
+# The opacity-inversion target on NeRF: 64-sample quadrature against ours_trapezoid (16 colour
+# evaluations per ray) at the standard budget on lego_truck, three seeds, all 25 test views.
+defaults:
+  - override /scene: lego_truck
+  - override /budget: standard
+
+results_dir: results/rvs_nerf
+
+hydra:
+  sweeper:
+    params:
+      field: nerf
+      integrator: quadrature,ours_trapezoid
+      seed: 0,1,2
+  callbacks:
+    report:
+      _target_: bench.report.ReportCallback
+      name: rvs_nerf
+      out_dir: reports

@@ -114,6 +114,14 @@ def seed_mean_table(ok: pd.DataFrame) -> str | None:
     return t.to_markdown(index=False, floatfmt=fmt)
 
 
+def n_color_table(ok: pd.DataFrame, value: str = "psnr", floatfmt: str = ".2f") -> str:
+    """``value`` of each field × integrator (rows) at each colour budget n_color (columns)."""
+    p = ok.pivot_table(index=["field", "integrator"], columns="n_color", values=value,
+                       aggfunc="mean")
+    p.columns = [f"n_color={int(c)}" for c in p.columns]
+    return p.reset_index().to_markdown(index=False, floatfmt=floatfmt)
+
+
 def pivot_table(df: pd.DataFrame, value: str) -> str:
     p = df.pivot_table(index="field", columns="integrator", values=value, aggfunc="mean")
     return p.reset_index().to_markdown(index=False, floatfmt=".2f")
@@ -252,6 +260,10 @@ def write_report(results_dir: Path, out: Path, title: str | None = None,
             means = seed_mean_table(ok) if not ok.empty else None
             if means:
                 lines += ["Mean over seeds (std: sample standard deviation):", "", means, ""]
+            if not ok.empty and budget_swept(ok):
+                lines += ["PSNR by colour evaluations per ray (n_color):", "",
+                          n_color_table(ok), "", "Training seconds by n_color:", "",
+                          n_color_table(ok, "train_s", ".1f"), ""]
             if ok.integrator.nunique() > 1 and ok.field.nunique() > 1 and not budget_swept(ok):
                 lines += ["PSNR, field × integrator:", "", pivot_table(ok, "psnr"), ""]
             if not ok.empty:

@@ -59,6 +59,9 @@ def test_a_swept_colour_budget_gets_its_own_column(tmp_path):
     text = out.read_text()
     assert "n_color" in text and "PSNR, field × integrator" not in text
     assert text.index("|         4 |") < text.index("|        16 |")
+    # the pivot: one row per field × integrator, one column per n_color
+    assert "| field   | integrator   |   n_color=4 |   n_color=16 |" in text
+    assert "| nerf    | quadrature   |       16.00 |        19.00 |" in text
 
 
 def test_corrupt_record_is_listed_not_read(tmp_path):

@@ -5,6 +5,6 @@ n_color: 32
 impl:
   _target_: methods.integrators.opacity_inversion.OursHierarchical
   n_samples: ${..n_color}
-  n_density: 16         # spline knots equally spread on [near, far] (stratified in training)
-  n_refine: 24          # + knots at opacity strata of that spline (see OpacitySource)
-  knot_jitter: true
+  n_density: 64         # spline knots equally spread on [near, far] (stratified in training)
+  n_refine: 0           # 16 + 24 refined knots made this proposal worse at the quick budget
+  knot_jitter: true     # (lego_truck: nerf 14.27 dB, plenoxels 25.06, ours_grid 22.11)

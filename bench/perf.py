@@ -104,6 +104,7 @@ def measure_cell(field_name, integ_name, dataset, train_rays, *, steps, device, 
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
         cfg = compose("bench", overrides=[f"field={field_name}", f"integrator={integ_name}",
                                           *overrides])
+    torch.manual_seed(0)  # the same initial field every run (its opacity sets the work)
     field = instantiate(cfg.field.impl, aabb=np.asarray(dataset.aabb).tolist()).to(device)
     integrator = instantiate(cfg.integrator.impl)
     batch_rays = int(cfg.field.optim.batch_rays)

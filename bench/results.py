@@ -110,6 +110,15 @@ def find_records(root: Path) -> tuple[list[dict], list[str]]:
     return records, problems
 
 
+def files_digest(meta: dict | None) -> str | None:
+    """sha256 over a generated dataset's per-file hashes (``meta["files"]``), or None."""
+    files = (meta or {}).get("files")
+    if not files:
+        return None
+    text = json.dumps(sorted(files.items()), separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
 def git_info(repo_dir: Path | None = None) -> dict:
     """Commit hash and whether the work tree had uncommitted changes (``None`` outside git)."""
     cwd = repo_dir or Path(__file__).resolve().parent.parent

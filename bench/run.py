@@ -238,6 +238,9 @@ def run_cell(cfg: DictConfig) -> dict:
                 "resolution": [int(train_split.height), int(train_split.width)],
                 "aabb": np.asarray(dataset.aabb).tolist(),
                 "checksum": dataset.metadata.get("config_hash") if dataset.metadata else None,
+                # The rendered files themselves: pyrender's software rasteriser can differ by a
+                # pixel between CPUs for the same scene config, which moves results slightly.
+                "files_sha256": R.files_digest(dataset.metadata),
             }
             timing["dataset_s"] = time.perf_counter() - t0
 

@@ -70,6 +70,16 @@ def test_multirun_writes_one_record_per_cell(sweep_dir):
         assert set(r["renders"]) >= {"render_000.png", "gt_000.png"}
 
 
+def test_record_names_the_dataset_files_it_trained_on(sweep_dir):
+    from bench.results import files_digest
+
+    metas = list(_CACHE["dir"].glob("*/nvs_meta.json"))
+    assert len(metas) == 1
+    want = files_digest(json.loads(metas[0].read_text()))
+    assert want and len(want) == 64
+    assert all(r["dataset"]["files_sha256"] == want for r in records(sweep_dir))
+
+
 def test_second_identical_multirun_skips_every_cell(sweep_dir):
     before = {r["_dir"]: r["finished_at"] for r in records(sweep_dir)}
     proc = nvs_bench(sweep_dir, FIELD, "integrator=quadrature,ours_trapezoid", multirun=True)

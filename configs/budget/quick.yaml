@@ -1,4 +1,5 @@
-# The README's main job: the whole matrix on lego_truck 64x64 within ~30 minutes on 2 cores.
+# The README's main job: the whole matrix on lego_truck 64x64 (35 cells) within 30 minutes on
+# 2 cores; measured 10 min (2 torch threads, sequential launcher).
 name: quick
 steps: null
 time_limit_s: null

@@ -1,7 +1,7 @@
 # RVS, trapezoid rule in opacity space: n_color colour evaluations at opacity quantiles.
 # Opacity from the field's exact optical_depth when it has one, else a density spline through
 # n_density + n_refine density-only samples per ray. nerf, lego_truck, standard budget, seed 0:
-# 16 + 24 knots 29.36 dB in 60 s of training, 64 equally spaced knots 29.33 dB in 97 s.
+# 16 + 24 knots 29.36 dB in 60 s of training, 64 stratified knots 29.33 dB in 97 s.
 name: ours_trapezoid
 n_color: 16
 impl:

@@ -54,9 +54,8 @@ from methods.encodings.grid import (
     vertex_mask_from_voxels,
 )
 from methods.fields.base import Field
-from methods.fields.grid_optical_depth import GridOpticalDepth
+from methods.fields.grid_optical_depth import ExactGridOpticalDepth
 from methods.fields.ours_grid import ColorMLP, check_points
-from methods.rays import Rays
 
 
 def density_shift(alpha_init: float, voxel: float) -> float:
@@ -249,7 +248,7 @@ class DVGO(Field):
         return channels_last(upsample_grid(channels_first(self.fine_features), res))
 
 
-class DVGOVertexDensity(DVGO):
+class DVGOVertexDensity(ExactGridOpticalDepth, DVGO):
     """DVGO with the activation before interpolation, ``σ = trilinear(softplus(s + shift) · M)``,
     giving both stages an exact ``optical_depth`` (shared with ours_grid and Plenoxels).
 
@@ -275,20 +274,6 @@ class DVGOVertexDensity(DVGO):
     def occupied(self, x: Tensor) -> Tensor:
         u = self.normalize(x)
         return self.fine_mask.occupied(u) if self.fine else inside_unit_box(u)
-
-    def optical_depth_along(self, rays: Rays) -> GridOpticalDepth:
-        """Exact Λ along ``rays``, crossings built once for several queries and inversions;
-        voxels where :meth:`occupied` is False (σ ≡ 0) are not integrated."""
-        return GridOpticalDepth(self.vertex_sigma(), self.aabb, rays, occupied=self.occupied)
-
-    def optical_depth(self, rays: Rays, t: Tensor) -> Tensor:
-        """Exact Λ(t) = ∫_0^t σ ``[n_rays, n]`` of the current stage."""
-        return self.optical_depth_along(rays)(t)
-
-    def invert_optical_depth(self, rays: Rays, tau: Tensor, near: Tensor, far: Tensor) -> Tensor:
-        """``t`` ``[n_rays, m]`` in [near, far] with Λ(t) - Λ(near) = τ (no gradient)."""
-        with torch.no_grad():
-            return self.optical_depth_along(rays).invert(tau, near, far)
 
     @torch.no_grad()
     def _fine_mask_from_coarse(self, res) -> VertexMask:

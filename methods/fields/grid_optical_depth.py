@@ -218,6 +218,27 @@ class GridOpticalDepth:
         return torch.minimum(torch.maximum(t, near[:, None]), far[:, None])
 
 
+class ExactGridOpticalDepth:
+    """Exact optical depth for a grid field whose σ is the trilinear interpolation of its
+    non-negative ``vertex_sigma()`` over ``aabb`` (0 outside), with ``occupied(x)`` False only
+    where σ ≡ 0. Mixed into ours_grid, Plenoxels and DVGO (activate-then-interpolate), so all
+    three integrate, skip and invert the same way."""
+
+    def optical_depth_along(self, rays: Rays) -> GridOpticalDepth:
+        """Exact Λ along ``rays``, crossings built once for several queries and inversions;
+        voxels where ``occupied`` is False are not integrated."""
+        return GridOpticalDepth(self.vertex_sigma(), self.aabb, rays, occupied=self.occupied)
+
+    def optical_depth(self, rays: Rays, t: Tensor) -> Tensor:
+        """Exact Λ(t) = ∫_0^t σ ``[n_rays, n]`` from each ray's origin."""
+        return self.optical_depth_along(rays)(t)
+
+    def invert_optical_depth(self, rays: Rays, tau: Tensor, near: Tensor, far: Tensor) -> Tensor:
+        """``t`` ``[n_rays, m]`` in [near, far] with Λ(t) - Λ(near) = τ (no gradient)."""
+        with torch.no_grad():
+            return self.optical_depth_along(rays).invert(tau, near, far)
+
+
 def grid_optical_depth(vertex_sigma: Tensor, aabb: Tensor, rays: Rays, t: Tensor) -> Tensor:
     """Exact Λ(t) = ∫_0^t σ from each ray's origin (one query; see :class:`GridOpticalDepth`).
 
@@ -231,8 +252,6 @@ def grid_optical_depth(vertex_sigma: Tensor, aabb: Tensor, rays: Rays, t: Tensor
     Returns:
         ``[n_rays, n]``, non-decreasing in ``t``.
     """
-    _check_vertex_sigma(vertex_sigma)
-    _check_rays_t(rays, t)
     return GridOpticalDepth(vertex_sigma, aabb, rays)(t)
 
 
@@ -242,8 +261,6 @@ def invert_grid_optical_depth(
 ) -> Tensor:
     """The ``t`` in ``[near, far]`` with Λ(t) - Λ(near) = τ (see :meth:`GridOpticalDepth.invert`;
     Λ as :func:`grid_optical_depth`, from the origin)."""
-    _check_vertex_sigma(vertex_sigma)
-    _check_rays_t(rays, tau, "tau")
     return GridOpticalDepth(vertex_sigma, aabb, rays).invert(tau, near, far)
 
 
@@ -284,6 +301,7 @@ def simpson_optical_depth(
 
 __all__ = [
     "CUBIC_NODES",
+    "ExactGridOpticalDepth",
     "GL_NODE",
     "GridOpticalDepth",
     "INVERT_MAX_ITERS",

@@ -44,8 +44,7 @@ from methods.encodings.grid import (
 )
 from methods.encodings.sh import sh_basis, sh_dim
 from methods.fields.base import Field
-from methods.fields.grid_optical_depth import GridOpticalDepth
-from methods.rays import Rays
+from methods.fields.grid_optical_depth import ExactGridOpticalDepth
 
 
 class ColorMLP(nn.Module):
@@ -75,7 +74,7 @@ def check_points(x: Tensor, name: str = "x") -> None:
         raise ValueError(f"{name} must be [..., 3] points, got {tuple(x.shape)}")
 
 
-class OursGrid(Field):
+class OursGrid(ExactGridOpticalDepth, Field):
     """Trilinear softplus-vertex density + feature grid + small colour MLP.
 
     Args:
@@ -178,20 +177,6 @@ class OursGrid(Field):
         """False outside the box and in voxels whose 8 vertices are pruned (σ ≡ 0 there)."""
         u = self.normalize(x)
         return inside_unit_box(u) if self.mask.all_on else self.mask.occupied(u)
-
-    def optical_depth_along(self, rays: Rays) -> GridOpticalDepth:
-        """Exact Λ along ``rays``, crossings built once for several queries and inversions;
-        voxels where :meth:`occupied` is False (σ ≡ 0) are not integrated."""
-        return GridOpticalDepth(self.vertex_sigma(), self.aabb, rays, occupied=self.occupied)
-
-    def optical_depth(self, rays: Rays, t: Tensor) -> Tensor:
-        """Exact Λ(t) = ∫_0^t σ ``[n_rays, n]`` (see :mod:`~methods.fields.grid_optical_depth`)."""
-        return self.optical_depth_along(rays)(t)
-
-    def invert_optical_depth(self, rays: Rays, tau: Tensor, near: Tensor, far: Tensor) -> Tensor:
-        """``t`` ``[n_rays, m]`` in [near, far] with Λ(t) - Λ(near) = τ (no gradient)."""
-        with torch.no_grad():
-            return self.optical_depth_along(rays).invert(tau, near, far)
 
     # ----------------------------------------------------------------------------- training
     def regularizer(self) -> Tensor | None:

@@ -47,9 +47,8 @@ from methods.encodings.grid import (
 )
 from methods.encodings.sh import eval_sh, sh_basis, sh_dim
 from methods.fields.base import Field
-from methods.fields.grid_optical_depth import GridOpticalDepth
+from methods.fields.grid_optical_depth import ExactGridOpticalDepth
 from methods.fields.ours_grid import check_points
-from methods.rays import Rays
 
 
 def sampled_total_variation(flat: Tensor, resolution, voxel_mask: Tensor, n: int, generator):
@@ -75,7 +74,7 @@ def sampled_total_variation(flat: Tensor, resolution, voxel_mask: Tensor, n: int
     return (rows[1:] - rows[:1]).square().sum(dim=0).mean()
 
 
-class Plenoxels(Field):
+class Plenoxels(ExactGridOpticalDepth, Field):
     """Density + SH grid with pruning, coarse-to-fine upsampling and TV.
 
     Args:
@@ -161,20 +160,6 @@ class Plenoxels(Field):
     def occupied(self, x: Tensor) -> Tensor:
         """False outside the box and in voxels with no live vertex (σ ≡ 0 there)."""
         return self.mask.occupied(self.normalize(x))
-
-    def optical_depth_along(self, rays: Rays) -> GridOpticalDepth:
-        """Exact Λ along ``rays``, crossings built once for several queries and inversions;
-        voxels where :meth:`occupied` is False (σ ≡ 0) are not integrated."""
-        return GridOpticalDepth(self.vertex_sigma(), self.aabb, rays, occupied=self.occupied)
-
-    def optical_depth(self, rays: Rays, t: Tensor) -> Tensor:
-        """Exact Λ(t) = ∫_0^t σ ``[n_rays, n]``."""
-        return self.optical_depth_along(rays)(t)
-
-    def invert_optical_depth(self, rays: Rays, tau: Tensor, near: Tensor, far: Tensor) -> Tensor:
-        """``t`` ``[n_rays, m]`` in [near, far] with Λ(t) - Λ(near) = τ (no gradient)."""
-        with torch.no_grad():
-            return self.optical_depth_along(rays).invert(tau, near, far)
 
     # ----------------------------------------------------------------------------- training
     def _tv(self, grid_cl: Tensor) -> Tensor:

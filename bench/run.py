@@ -65,25 +65,26 @@ def resolve_progress(value) -> bool:
 
 
 def resolve_steps(cfg: DictConfig) -> int:
+    """Training steps of this cell (see :func:`planned_steps`)."""
+    return planned_steps(cfg)[0]
+
+
+def planned_steps(cfg: DictConfig) -> tuple[int, dict | None]:
     """Training steps: ``budget.steps`` if set; for a wall-time budget (``budget.wall_s``) the
-    steps calibrated from a reference record (:func:`wall_time_steps`); else the field's
-    schedule for this budget."""
+    steps calibrated from a reference record, returned with that record's summary
+    (:func:`wall_time_steps`); else the field's schedule for this budget."""
     if cfg.budget.get("steps") is not None:
-        return int(cfg.budget.steps)
+        return int(cfg.budget.steps), None
     if cfg.budget.get("wall_s") is not None:
-        return wall_time_steps(cfg)[0]
-    return field_steps(cfg, cfg.budget.name)
-
-
-def field_steps(cfg: DictConfig, budget_name: str) -> int:
+        return wall_time_steps(cfg)
     per_field = cfg.field.get("steps") or {}
-    if budget_name not in per_field:
+    if cfg.budget.name not in per_field:
         raise ValueError(
-            f"field {cfg.field.name!r} has no step count for budget {budget_name!r}: add "
-            f"'steps: {{{budget_name}: N}}' to configs/field/{cfg.field.name}.yaml or set "
+            f"field {cfg.field.name!r} has no step count for budget {cfg.budget.name!r}: add "
+            f"'steps: {{{cfg.budget.name}: N}}' to configs/field/{cfg.field.name}.yaml or set "
             f"budget.steps=N"
         )
-    return int(per_field[budget_name])
+    return int(per_field[cfg.budget.name]), None
 
 
 def wall_time_steps(cfg: DictConfig) -> tuple[int, dict]:
@@ -252,7 +253,7 @@ def run_cell(cfg: DictConfig) -> dict:
             rec["n_params"] = int(sum(p.numel() for p in field_module.parameters()))
 
             phase = "train"
-            steps = resolve_steps(cfg)
+            steps, calibration = planned_steps(cfg)
             optim = cfg.field.optim
             batch_rays = int(cfg.budget.get("batch_rays") or optim.batch_rays)
             tr = train_field(
@@ -272,8 +273,8 @@ def run_cell(cfg: DictConfig) -> dict:
                 "density_evals_per_ray": tr.density_evals_per_ray,
                 "color_evals_per_ray": tr.color_evals_per_ray,
             }
-            if cfg.budget.get("wall_s") is not None and cfg.budget.get("steps") is None:
-                rec["train"]["calibrated_from"] = wall_time_steps(cfg)[1]
+            if calibration is not None:
+                rec["train"]["calibrated_from"] = calibration
 
             phase = "evaluate"
             t0 = time.perf_counter()

@@ -23,7 +23,7 @@ from hydra.utils import instantiate
 from bench.data import rays_from_images
 from bench.evaluate import render_batch
 from bench.run import PeakMemory, resolve_device
-from bench.train import make_optimizer
+from bench.train import make_optimizer, step_loss
 from scenes.cameras import generate_rays, ray_aabb
 
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
@@ -55,18 +55,11 @@ def _sync(device: str) -> None:
 
 
 def train_step_fn(field, integrator, data, batch_rays: int, opt, gen):
-    from bench.data import composite_render
-
     def step():
         idx = torch.randint(len(data), (batch_rays,), generator=gen).to(data.near.device)
         b = data.index(idx)
         out = integrator.render(field, b.rays, b.near, b.far, train=True, generator=gen)
-        loss = torch.mean((composite_render(out.rgb, out.opacity) - b.rgb) ** 2)
-        for aux, aux_op in zip(out.aux_rgb, out.aux_opacity, strict=True):
-            loss = loss + torch.mean((composite_render(aux, aux_op) - b.rgb) ** 2)
-        reg = field.regularizer()
-        if reg is not None:
-            loss = loss + reg
+        loss, _ = step_loss(field, out, b.rgb)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()

@@ -14,6 +14,7 @@ import time
 from dataclasses import dataclass, field
 
 import torch
+from torch import Tensor
 
 from bench.data import RayBatch, composite_render
 
@@ -64,6 +65,20 @@ def set_decayed_lr(opt: torch.optim.Optimizer, lr: float, lr_final: float | None
     scale = 1.0 if lr_final is None else (lr_final / lr) ** min(max(frac, 0.0), 1.0)
     for g in opt.param_groups:
         g["lr"] = g["base_lr"] * scale
+
+
+def step_loss(field_module, out, rgb: Tensor) -> tuple[Tensor, Tensor]:
+    """The training objective of one batch and its photometric part: MSE of the
+    white-composited render against ``rgb``, plus the same for each auxiliary prediction of the
+    integrator (NeRF's coarse pass), plus the field's regularizer."""
+    mse = torch.mean((composite_render(out.rgb, out.opacity) - rgb) ** 2)
+    loss = mse
+    for aux, aux_opacity in zip(out.aux_rgb, out.aux_opacity, strict=True):
+        loss = loss + torch.mean((composite_render(aux, aux_opacity) - rgb) ** 2)
+    reg = field_module.regularizer()
+    if reg is not None:
+        loss = loss + reg
+    return loss, mse
 
 
 def train_field(
@@ -120,13 +135,7 @@ def train_field(
         out = integrator.render(
             field_module, batch.rays, batch.near, batch.far, train=True, generator=gen
         )
-        mse = torch.mean((composite_render(out.rgb, out.opacity) - batch.rgb) ** 2)
-        loss = mse
-        for aux, aux_opacity in zip(out.aux_rgb, out.aux_opacity, strict=True):
-            loss = loss + torch.mean((composite_render(aux, aux_opacity) - batch.rgb) ** 2)
-        reg = field_module.regularizer()
-        if reg is not None:
-            loss = loss + reg
+        loss, mse = step_loss(field_module, out, batch.rgb)
         value = float(loss.detach())
         if not math.isfinite(value):
             raise TrainingDiverged(step, value)

@@ -14,8 +14,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from methods.rays import Rays
-from scenes.cameras import generate_rays, ray_aabb
+from nvsbench.methods.rays import Rays
+from nvsbench.scenes.cameras import generate_rays, ray_aabb
 
 WHITE = 1.0
 
@@ -55,7 +55,11 @@ class RayBatch:
 
     def index(self, idx) -> RayBatch:
         return RayBatch(
-            self.rays.index(idx), self.near[idx], self.far[idx], self.rgb[idx], self.alpha[idx],
+            self.rays.index(idx),
+            self.near[idx],
+            self.far[idx],
+            self.rgb[idx],
+            self.alpha[idx],
             self.image_shape,
         )
 
@@ -67,8 +71,11 @@ class RayBatch:
     def to(self, device) -> RayBatch:
         return RayBatch(
             Rays(self.rays.origins.to(device), self.rays.directions.to(device)),
-            self.near.to(device), self.far.to(device), self.rgb.to(device),
-            self.alpha.to(device), self.image_shape,
+            self.near.to(device),
+            self.far.to(device),
+            self.rgb.to(device),
+            self.alpha.to(device),
+            self.image_shape,
         )
 
 

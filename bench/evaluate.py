@@ -16,9 +16,9 @@ import numpy as np
 import torch
 from PIL import Image
 
-from bench.data import WHITE, RayBatch, composite_render
-from bench.metrics import PROTOCOL, image_metrics, quantize_uint8
-from scenes.blender import sha256_file
+from nvsbench.bench.data import WHITE, RayBatch, composite_render
+from nvsbench.bench.metrics import PROTOCOL, image_metrics, quantize_uint8
+from nvsbench.scenes.blender import sha256_file
 
 # Rays per integrator call at evaluation: bounds peak memory (n_rays × n_samples × width).
 DEFAULT_CHUNK_RAYS = 4096
@@ -77,8 +77,12 @@ def render_images(field, integrator, data: RayBatch, chunk_rays: int = DEFAULT_C
         col += c
     seconds = (time.perf_counter() - t0) / max(n_img, 1)
     return RenderedImages(
-        np.clip(np.stack(rgbs), 0.0, 1.0), np.stack(depths), np.stack(ops), seconds,
-        dens / max(n_hit, 1), col / max(n_hit, 1),
+        np.clip(np.stack(rgbs), 0.0, 1.0),
+        np.stack(depths),
+        np.stack(ops),
+        seconds,
+        dens / max(n_hit, 1),
+        col / max(n_hit, 1),
     )
 
 

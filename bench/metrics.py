@@ -36,10 +36,10 @@ PROTOCOL = {
     "name": "nvsbench-white-uint8-v1",
     "background": "white: composite = rgb*a + (1-a), straight alpha, on floats in [0, 1]",
     "quantisation": "clamp to [0, 1], round(x * 255) to uint8 (as saved to PNG), then / 255; "
-                    "ground truth composited and quantised the same way",
+    "ground truth composited and quantised the same way",
     "psnr": "-10 * log10(MSE) over all pixels and the 3 RGB channels, images on [0, 1]",
     "ssim": "skimage.metrics.structural_similarity(gaussian_weights=True, sigma=1.5, "
-            "use_sample_covariance=False, data_range=1.0, channel_axis=-1), mean over channels",
+    "use_sample_covariance=False, data_range=1.0, channel_axis=-1), mean over channels",
     "lpips": "not computed (no weights on disk; never downloaded)",
 }
 
@@ -76,8 +76,9 @@ def ssim(pred: np.ndarray, gt: np.ndarray) -> float:
     """
     pred, gt = _check_pair(pred, gt, "ssim")
     if min(pred.shape[:2]) < SSIM_WINDOW:
-        raise ValueError(f"ssim: images must be at least {SSIM_WINDOW}px per side, "
-                         f"got {pred.shape[:2]}")
+        raise ValueError(
+            f"ssim: images must be at least {SSIM_WINDOW}px per side, got {pred.shape[:2]}"
+        )
     return float(structural_similarity(pred, gt, **SSIM_KWARGS))
 
 
@@ -119,8 +120,10 @@ def image_metrics(pred_uint8: np.ndarray, gt_uint8: np.ndarray) -> dict:
     """Metrics of one view under :data:`PROTOCOL`, from uint8 ``[H, W, 3]`` images (as saved)."""
     for name, a in (("pred_uint8", pred_uint8), ("gt_uint8", gt_uint8)):
         if np.asarray(a).dtype != np.uint8:
-            raise TypeError(f"image_metrics: {name} must be uint8 (quantised as saved to PNG), "
-                            f"got {np.asarray(a).dtype}; use quantize_uint8 first")
+            raise TypeError(
+                f"image_metrics: {name} must be uint8 (quantised as saved to PNG), "
+                f"got {np.asarray(a).dtype}; use quantize_uint8 first"
+            )
     pred = np.asarray(pred_uint8, dtype=np.float64) / UINT8_MAX
     gt = np.asarray(gt_uint8, dtype=np.float64) / UINT8_MAX
     return {"psnr": psnr(pred, gt), "ssim": ssim(pred, gt)}

@@ -32,9 +32,8 @@ import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
-CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
-# Absolute: a path relative to this file is read by Hydra as a Python package ("configs") when
-# the app is started from a console script, and configs/ is not a package.
+from nvsbench.configs import CONFIG_DIR
+
 CONFIG_PATH = str(CONFIG_DIR)
 P_OF_T_POINTS = 4000  # grid of the p(t) curves in the figure (plot resolution only)
 PLOT_FLOOR = 1e-17  # errors are clipped to this on log axes (float64 rounding level)
@@ -49,8 +48,11 @@ def integrator_kwargs(spec, n: int) -> dict:
         kw["n_density"] = int(max(int(d.get("min", 2)), round(float(d.get("per_sample", 1.0)) * n)))
     extra = spec.get("kwargs", None)
     if extra is not None:
-        kw.update(OmegaConf.to_container(extra, resolve=True) if OmegaConf.is_config(extra)
-                  else dict(extra))
+        kw.update(
+            OmegaConf.to_container(extra, resolve=True)
+            if OmegaConf.is_config(extra)
+            else dict(extra)
+        )
     return kw
 
 
@@ -88,7 +90,7 @@ def _rel(j: np.ndarray, j_exact: np.ndarray) -> float:
 
 def run_study(cfg) -> pd.DataFrame:
     """The study's tidy table: one row per scene × estimator × N × (mode, seed)."""
-    from methods.fields.volume1d import Volume1DField
+    from nvsbench.methods.fields.volume1d import Volume1DField
 
     rows = []
     for scene in cfg.scenes:
@@ -107,24 +109,34 @@ def run_study(cfg) -> pd.DataFrame:
                 for mode, seed in runs:
                     gen = torch.Generator().manual_seed(int(cfg.base_seed) + max(seed, 0))
                     t0 = time.perf_counter()
-                    out = integrator.render(field, rays, near, far, train=mode == "train",
-                                            generator=gen)
+                    out = integrator.render(
+                        field, rays, near, far, train=mode == "train", generator=gen
+                    )
                     rgb = out.rgb[0]
                     jac = _jacobians(rgb, params)
                     ms = 1e3 * (time.perf_counter() - t0)
                     est = rgb.detach().cpu().numpy()
-                    rows.append({
-                        "scene": str(scene), "estimator": str(est_name), "n": int(n),
-                        "mode": mode, "seed": int(seed),
-                        "exact_r": exact[0], "exact_g": exact[1], "exact_b": exact[2],
-                        "estimate_r": est[0], "estimate_g": est[1], "estimate_b": est[2],
-                        "abs_error": float(np.abs(est - exact).mean()),
-                        "grad_error": _rel(jac[0], j_exact[0]),
-                        "grad_error_rgb": _rel(jac[1], j_exact[1]),
-                        "density_evals": out.density_evals_per_ray,
-                        "color_evals": out.color_evals_per_ray,
-                        "ms": ms,
-                    })
+                    rows.append(
+                        {
+                            "scene": str(scene),
+                            "estimator": str(est_name),
+                            "n": int(n),
+                            "mode": mode,
+                            "seed": int(seed),
+                            "exact_r": exact[0],
+                            "exact_g": exact[1],
+                            "exact_b": exact[2],
+                            "estimate_r": est[0],
+                            "estimate_g": est[1],
+                            "estimate_b": est[2],
+                            "abs_error": float(np.abs(est - exact).mean()),
+                            "grad_error": _rel(jac[0], j_exact[0]),
+                            "grad_error_rgb": _rel(jac[1], j_exact[1]),
+                            "density_evals": out.density_evals_per_ray,
+                            "color_evals": out.color_evals_per_ray,
+                            "ms": ms,
+                        }
+                    )
     return pd.DataFrame(rows)
 
 
@@ -163,18 +175,20 @@ def _figures(df: pd.DataFrame, cfg, out: Path) -> list[str]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from methods.fields.volume1d import Volume1DField
-    from scenes.volumes1d import p_of_t
+    from nvsbench.methods.fields.volume1d import Volume1DField
+    from nvsbench.scenes.volumes1d import p_of_t
 
     order = list(cfg.estimators.keys())
     colours = {e: plt.cm.tab10(i) for i, e in enumerate(order)}
     names = []
-    for metric, fname, label in (("abs_error", "oned_error.png", "|C - C_exact| (mean RGB)"),
-                                 ("grad_error", "oned_grad_error.png",
-                                  "||J - J_exact|| / ||J_exact||")):
+    for metric, fname, label in (
+        ("abs_error", "oned_error.png", "|C - C_exact| (mean RGB)"),
+        ("grad_error", "oned_grad_error.png", "||J - J_exact|| / ||J_exact||"),
+    ):
         h = headline(df, metric)
-        fig, axes = plt.subplots(1, len(cfg.scenes), figsize=(5 * len(cfg.scenes), 4),
-                                 squeeze=False)
+        fig, axes = plt.subplots(
+            1, len(cfg.scenes), figsize=(5 * len(cfg.scenes), 4), squeeze=False
+        )
         for ax, scene in zip(axes[0], cfg.scenes, strict=True):
             for est in order:
                 r = h[(h["scene"] == scene) & (h["estimator"] == est)].sort_values("n")
@@ -182,12 +196,18 @@ def _figures(df: pd.DataFrame, cfg, out: Path) -> list[str]:
                     continue
                 y = r["mean"].to_numpy().clip(PLOT_FLOOR)
                 ax.loglog(r["n"], y, "o-", ms=3, color=colours[est], label=est)
-                seeds = df[(df["mode"] == "train") & (df["scene"] == scene)
-                           & (df["estimator"] == est)]
+                seeds = df[
+                    (df["mode"] == "train") & (df["scene"] == scene) & (df["estimator"] == est)
+                ]
                 if len(seeds):  # spread over seeds as the 16-84 % band (log-scale friendly)
                     q = seeds.groupby("n")[metric].quantile([0.16, 0.84]).unstack()
-                    ax.fill_between(q.index, q[0.16].clip(PLOT_FLOOR), q[0.84].clip(PLOT_FLOOR),
-                                    color=colours[est], alpha=0.15)
+                    ax.fill_between(
+                        q.index,
+                        q[0.16].clip(PLOT_FLOOR),
+                        q[0.84].clip(PLOT_FLOOR),
+                        color=colours[est],
+                        alpha=0.15,
+                    )
             ax.set_title(str(scene))
             ax.set_xlabel("colour evaluations per ray N")
             ax.set_ylabel(label)
@@ -199,9 +219,14 @@ def _figures(df: pd.DataFrame, cfg, out: Path) -> list[str]:
         names.append(fname)
 
     n_fig = int(cfg.figure_n)
-    fig, axes = plt.subplots(2, len(cfg.scenes), figsize=(5 * len(cfg.scenes), 5.5),
-                             squeeze=False, sharex="col",
-                             gridspec_kw={"height_ratios": [2, 1.4]})
+    fig, axes = plt.subplots(
+        2,
+        len(cfg.scenes),
+        figsize=(5 * len(cfg.scenes), 5.5),
+        squeeze=False,
+        sharex="col",
+        gridspec_kw={"height_ratios": [2, 1.4]},
+    )
     for col, scene in enumerate(cfg.scenes):
         ax, rug = axes[0][col], axes[1][col]
         field = Volume1DField(profile=str(scene))
@@ -232,7 +257,7 @@ def _figures(df: pd.DataFrame, cfg, out: Path) -> list[str]:
 
 def write_report(df: pd.DataFrame, cfg, out: str | Path, *, seconds: float | None = None) -> Path:
     """Write ``oned.csv``, ``oned.md`` and the figures into ``out``; return the md path."""
-    from scenes.volumes1d import load_profile
+    from nvsbench.scenes.volumes1d import load_profile
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -245,8 +270,9 @@ def write_report(df: pd.DataFrame, cfg, out: str | Path, *, seconds: float | Non
     all_ns = sorted(set(int(n) for n in df["n"]))
     lines = ["# 1D integrator study: fog, wall, glass", ""]
     lines += [
-        "Command: `nvs-oned " + f"out={out.as_posix()}`" + (
-            f" ({seconds:.1f} s on a shared 2-core CPU)." if seconds is not None else "."),
+        "Command: `nvs-oned "
+        + f"out={out.as_posix()}`"
+        + (f" ({seconds:.1f} s on a shared 2-core CPU)." if seconds is not None else "."),
         "",
         "One ray through each 1D volume (density and colour piecewise linear between knots,",
         "float64). Ground truth is the closed-form colour C = ∫σTc dt and its Jacobian",
@@ -262,8 +288,10 @@ def write_report(df: pd.DataFrame, cfg, out: str | Path, *, seconds: float | Non
     ]
     for est, spec in cfg.estimators.items():
         kw = {k: v for k, v in integrator_config(spec, 16).items() if k != "_target_"}
-        lines.append(f"- **{est}**: `configs/integrator/{spec.integrator}.yaml` with "
-                     f"n_color=N; at N=16: `{kw}`")
+        lines.append(
+            f"- **{est}**: `configs/integrator/{spec.integrator}.yaml` with "
+            f"n_color=N; at N=16: `{kw}`"
+        )
     lines += [
         "",
         "Evaluations per ray (train=True; density includes the density of every colour call):",
@@ -277,8 +305,9 @@ def write_report(df: pd.DataFrame, cfg, out: str | Path, *, seconds: float | Non
         for n in ns:
             r = first[(first["estimator"] == est) & (first["n"] == n)]
             r = r[r["mode"] == "train"] if (r["mode"] == "train").any() else r
-            cells.append(f"{r['density_evals'].iloc[0]:g} / {r['color_evals'].iloc[0]:g}"
-                         if len(r) else "")
+            cells.append(
+                f"{r['density_evals'].iloc[0]:g} / {r['color_evals'].iloc[0]:g}" if len(r) else ""
+            )
         lines.append(f"| {est} | " + " | ".join(cells) + " |")
     lines += [
         "",
@@ -289,31 +318,41 @@ def write_report(df: pd.DataFrame, cfg, out: str | Path, *, seconds: float | Non
     ]
     for scene in cfg.scenes:
         p = load_profile(str(scene))
-        lines += [f"## {scene}", "",
-                  f"Knots t = {list(p.t)}, σ = {list(p.sigma)}.", ""]
+        lines += [f"## {scene}", "", f"Knots t = {list(p.t)}, σ = {list(p.sigma)}.", ""]
         lines += ["Colour error:", "", _table(h_err, str(scene), ns, order), ""]
-        lines += ["Gradient error (density knots):", "", _table(h_grad, str(scene), ns, order),
-                  ""]
-        lines += ["Gradient error (colour knots):", "", _table(h_grad_rgb, str(scene), ns, order),
-                  ""]
+        lines += ["Gradient error (density knots):", "", _table(h_grad, str(scene), ns, order), ""]
+        lines += [
+            "Gradient error (colour knots):",
+            "",
+            _table(h_grad_rgb, str(scene), ns, order),
+            "",
+        ]
     lines += ["## Colour error at every N", ""]
     for scene in cfg.scenes:
         lines += [f"### {scene}", "", _table(h_err, str(scene), all_ns, order), ""]
     quad = h_err[h_err["estimator"] == "quadrature"].set_index(["scene", "n"])["mean"]
     ours = [e for e in order if e in ("ours_trapezoid", "ours_unbiased")]
     if len(quad) and ours:
-        lines += ["## Accuracy ratio: quadrature error / opacity-inversion error", "",
-                  "| scene | N | " + " | ".join(ours) + " |", "|---|---|" + "---|" * len(ours)]
+        lines += [
+            "## Accuracy ratio: quadrature error / opacity-inversion error",
+            "",
+            "| scene | N | " + " | ".join(ours) + " |",
+            "|---|---|" + "---|" * len(ours),
+        ]
         for scene in cfg.scenes:
             for n in all_ns:
                 if n > 16 or (scene, n) not in quad.index:
                     continue
                 cells = []
                 for e in ours:
-                    r = h_err[(h_err["scene"] == scene) & (h_err["estimator"] == e)
-                              & (h_err["n"] == n)]
-                    cells.append(f"{quad[(scene, n)] / max(float(r['mean'].iloc[0]), 1e-300):.1f}×"
-                                 if len(r) else "")
+                    r = h_err[
+                        (h_err["scene"] == scene) & (h_err["estimator"] == e) & (h_err["n"] == n)
+                    ]
+                    cells.append(
+                        f"{quad[(scene, n)] / max(float(r['mean'].iloc[0]), 1e-300):.1f}×"
+                        if len(r)
+                        else ""
+                    )
                 lines.append(f"| {scene} | {n} | " + " | ".join(cells) + " |")
         lines.append("")
     lines += [
@@ -362,5 +401,12 @@ def main(cfg: DictConfig) -> None:
     run_and_write(cfg)
 
 
-__all__ = ["run_study", "write_report", "headline", "integrator_kwargs", "build_integrator",
-           "run_from_bench", "main"]
+__all__ = [
+    "run_study",
+    "write_report",
+    "headline",
+    "integrator_kwargs",
+    "build_integrator",
+    "run_from_bench",
+    "main",
+]

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from bench.results import STATUS_OK, find_records
+from nvsbench.bench.results import STATUS_OK, find_records
 
 # Published numbers, for context only: their scenes, resolutions and budgets differ from ours.
 # The seed study's own numbers (mean test PSNR on its scenes, its protocol).
@@ -48,19 +48,30 @@ def load_frame(results_dir: Path) -> tuple[pd.DataFrame, list[dict], list[str]]:
         ok = r["status"] == STATUS_OK
         m, t = r.get("metrics", {}), r.get("timing", {})
         ev = r.get("eval_counts", {})
-        rows.append({
-            "scene": r.get("scene"), "field": r.get("field"), "integrator": r.get("integrator"),
-            "budget": r.get("budget"), "seed": r.get("seed"), "status": r["status"],
-            "psnr": m.get("psnr") if ok else np.nan, "ssim": m.get("ssim") if ok else np.nan,
-            "train_s": t.get("train_s", np.nan),
-            "render_ms": 1000 * t["render_s_per_image"] if "render_s_per_image" in t else np.nan,
-            "color_evals": ev.get("color_evals_per_ray", np.nan),
-            "density_evals": ev.get("density_evals_per_ray", np.nan),
-            "n_color": (r.get("config", {}).get("integrator") or {}).get("n_color"),
-            "steps": (r.get("train") or {}).get("steps_done"),
-            "rays_per_s": (r.get("train") or {}).get("rays_per_s", np.nan),
-            "n_params": r.get("n_params"), "error": r.get("error", ""), "dir": r["_dir"],
-        })
+        rows.append(
+            {
+                "scene": r.get("scene"),
+                "field": r.get("field"),
+                "integrator": r.get("integrator"),
+                "budget": r.get("budget"),
+                "seed": r.get("seed"),
+                "status": r["status"],
+                "psnr": m.get("psnr") if ok else np.nan,
+                "ssim": m.get("ssim") if ok else np.nan,
+                "train_s": t.get("train_s", np.nan),
+                "render_ms": 1000 * t["render_s_per_image"]
+                if "render_s_per_image" in t
+                else np.nan,
+                "color_evals": ev.get("color_evals_per_ray", np.nan),
+                "density_evals": ev.get("density_evals_per_ray", np.nan),
+                "n_color": (r.get("config", {}).get("integrator") or {}).get("n_color"),
+                "steps": (r.get("train") or {}).get("steps_done"),
+                "rays_per_s": (r.get("train") or {}).get("rays_per_s", np.nan),
+                "n_params": r.get("n_params"),
+                "error": r.get("error", ""),
+                "dir": r["_dir"],
+            }
+        )
     return pd.DataFrame(rows), records, problems
 
 
@@ -80,8 +91,18 @@ def budget_swept(df: pd.DataFrame) -> bool:
 
 
 def scene_table(df: pd.DataFrame) -> str:
-    cols = ["field", "integrator", "psnr", "ssim", "train_s", "render_ms", "color_evals",
-            "density_evals", "steps", "status"]
+    cols = [
+        "field",
+        "integrator",
+        "psnr",
+        "ssim",
+        "train_s",
+        "render_ms",
+        "color_evals",
+        "density_evals",
+        "steps",
+        "status",
+    ]
     fmt = ("", "", ".2f", ".4f", ".1f", ".1f", ".1f", ".1f", ".0f", "")
     order = ["field", "integrator"]
     if budget_swept(df):
@@ -90,12 +111,18 @@ def scene_table(df: pd.DataFrame) -> str:
         order.append("n_color")
     if df.seed.nunique() > 1:
         cols.insert(len(order), "seed")
-        fmt = fmt[: len(order)] + (".0f",) + fmt[len(order):]
+        fmt = fmt[: len(order)] + (".0f",) + fmt[len(order) :]
         order.append("seed")
-    t = df.sort_values(order)[cols].rename(columns={
-        "psnr": "PSNR", "ssim": "SSIM", "train_s": "train s", "render_ms": "render ms/img",
-        "color_evals": "colour evals/ray", "density_evals": "density evals/ray",
-    })
+    t = df.sort_values(order)[cols].rename(
+        columns={
+            "psnr": "PSNR",
+            "ssim": "SSIM",
+            "train_s": "train s",
+            "render_ms": "render ms/img",
+            "color_evals": "colour evals/ray",
+            "density_evals": "density evals/ray",
+        }
+    )
     return t.to_markdown(index=False, floatfmt=fmt)
 
 
@@ -105,19 +132,32 @@ def seed_mean_table(ok: pd.DataFrame) -> str | None:
     g = ok.groupby(keys, dropna=False)
     if int(g.seed.nunique().max()) < 2:
         return None
-    t = g.agg(seeds=("seed", "nunique"), psnr=("psnr", "mean"), psnr_std=("psnr", "std"),
-              ssim=("ssim", "mean"), train_s=("train_s", "mean"),
-              train_s_std=("train_s", "std")).reset_index()
-    t = t.rename(columns={"psnr": "PSNR mean", "psnr_std": "PSNR std", "ssim": "SSIM mean",
-                          "train_s": "train s mean", "train_s_std": "train s std"})
+    t = g.agg(
+        seeds=("seed", "nunique"),
+        psnr=("psnr", "mean"),
+        psnr_std=("psnr", "std"),
+        ssim=("ssim", "mean"),
+        train_s=("train_s", "mean"),
+        train_s_std=("train_s", "std"),
+    ).reset_index()
+    t = t.rename(
+        columns={
+            "psnr": "PSNR mean",
+            "psnr_std": "PSNR std",
+            "ssim": "SSIM mean",
+            "train_s": "train s mean",
+            "train_s_std": "train s std",
+        }
+    )
     fmt = ("",) * len(keys) + (".0f", ".2f", ".2f", ".4f", ".1f", ".1f")
     return t.to_markdown(index=False, floatfmt=fmt)
 
 
 def n_color_table(ok: pd.DataFrame, value: str = "psnr", floatfmt: str = ".2f") -> str:
     """``value`` of each field × integrator (rows) at each colour budget n_color (columns)."""
-    p = ok.pivot_table(index=["field", "integrator"], columns="n_color", values=value,
-                       aggfunc="mean")
+    p = ok.pivot_table(
+        index=["field", "integrator"], columns="n_color", values=value, aggfunc="mean"
+    )
     p.columns = [f"n_color={int(c)}" for c in p.columns]
     return p.reset_index().to_markdown(index=False, floatfmt=floatfmt)
 
@@ -137,8 +177,9 @@ def plot_psnr_vs_time(df: pd.DataFrame, path: Path) -> None:
     markers = dict(zip(sorted(df.integrator.unique()), "osD^vP*X", strict=False))
     for f, g in df.groupby("field"):
         for integ, h in g.groupby("integrator"):
-            ax.scatter(h.train_s, h.psnr, marker=markers.get(integ, "o"),
-                       label=f"{f} / {integ}", s=30)
+            ax.scatter(
+                h.train_s, h.psnr, marker=markers.get(integ, "o"), label=f"{f} / {integ}", s=30
+            )
     ax.set_xlabel("train time [s]")
     ax.set_ylabel("test PSNR [dB]")
     ax.grid(alpha=0.3)
@@ -184,8 +225,9 @@ def image_grid(df: pd.DataFrame, path: Path, n_views: int = GRID_VIEWS) -> bool:
         d = Path(row.dir) / "renders"
         imgs = [d / p.name.replace("gt_", "render_") for p in gts]
         if all(p.exists() for p in imgs):
-            tiles.append((f"{row.field} / {row.integrator}", [Image.open(p).convert("RGB")
-                                                              for p in imgs]))
+            tiles.append(
+                (f"{row.field} / {row.integrator}", [Image.open(p).convert("RGB") for p in imgs])
+            )
     w, h = tiles[0][1][0].size
     scale = max(1, 96 // max(w, h))
     w, h = w * scale, h * scale
@@ -206,13 +248,14 @@ def provenance(records: list[dict]) -> str:
     devices = sorted({(r.get("machine") or {}).get("device", "?") for r in records})
     procs = sorted({(r.get("machine") or {}).get("processor", "?") for r in records})
     threads = sorted({str((r.get("machine") or {}).get("torch_threads", "?")) for r in records})
-    protos = sorted({(r.get("protocol") or {}).get("name", "?") for r in records
-                     if r["status"] == STATUS_OK})
+    protos = sorted(
+        {(r.get("protocol") or {}).get("name", "?") for r in records if r["status"] == STATUS_OK}
+    )
     v = records[0].get("versions", {}) if records else {}
     lines = [
         f"- protocol: {', '.join(protos)}",
-        f"- commit: {', '.join(c[:12] for c in commits)}" + (" (uncommitted changes)" if dirty
-                                                             else ""),
+        f"- commit: {', '.join(c[:12] for c in commits)}"
+        + (" (uncommitted changes)" if dirty else ""),
         f"- device: {', '.join(devices)}; processor: {', '.join(procs)}; torch threads: "
         f"{', '.join(threads)}",
         "- versions: " + ", ".join(f"{k} {val}" for k, val in v.items() if val),
@@ -227,20 +270,29 @@ def seed_table(df: pd.DataFrame) -> str | None:
     rows = []
     for (f, integ), g in present.groupby(["field", "integrator"]):
         label, pub = SEED_PUBLISHED[f]
-        rows.append({"model": label, "field": f, "integrator": integ,
-                     "ours PSNR": g.psnr.mean(), "seed published PSNR": pub})
+        rows.append(
+            {
+                "model": label,
+                "field": f,
+                "integrator": integ,
+                "ours PSNR": g.psnr.mean(),
+                "seed published PSNR": pub,
+            }
+        )
     return _md(pd.DataFrame(rows))
 
 
 def papers_table() -> str:
-    rows = [{"field": f, "paper": p, "PSNR": psnr, "SSIM": "" if s is None else f"{s:.3f}"}
-            for f, p, psnr, s in PAPERS_PUBLISHED]
+    rows = [
+        {"field": f, "paper": p, "PSNR": psnr, "SSIM": "" if s is None else f"{s:.3f}"}
+        for f, p, psnr, s in PAPERS_PUBLISHED
+    ]
     return _md(pd.DataFrame(rows))
 
 
-def write_report(results_dir: Path, out: Path, title: str | None = None,
-                 extra_sections: list[Path] | None = None) -> tuple[Path, pd.DataFrame,
-                                                                    list[str]]:
+def write_report(
+    results_dir: Path, out: Path, title: str | None = None, extra_sections: list[Path] | None = None
+) -> tuple[Path, pd.DataFrame, list[str]]:
     results_dir, out = Path(results_dir), Path(out)
     df, records, problems = load_frame(results_dir)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -252,8 +304,14 @@ def write_report(results_dir: Path, out: Path, title: str | None = None,
         lines += ["No result records found.", ""]
     else:
         n_ok = int((df.status == STATUS_OK).sum())
-        lines += [f"{len(df)} cells ({n_ok} ok, {len(df) - n_ok} failed) from result records.",
-                  "", "## Provenance", "", provenance(records), ""]
+        lines += [
+            f"{len(df)} cells ({n_ok} ok, {len(df) - n_ok} failed) from result records.",
+            "",
+            "## Provenance",
+            "",
+            provenance(records),
+            "",
+        ]
         for scene, g in df.groupby("scene"):
             lines += [f"## Scene `{scene}`", "", scene_table(g), ""]
             ok = g[g.status == STATUS_OK]
@@ -261,9 +319,16 @@ def write_report(results_dir: Path, out: Path, title: str | None = None,
             if means:
                 lines += ["Mean over seeds (std: sample standard deviation):", "", means, ""]
             if not ok.empty and budget_swept(ok):
-                lines += ["PSNR by colour evaluations per ray (n_color):", "",
-                          n_color_table(ok), "", "Training seconds by n_color:", "",
-                          n_color_table(ok, "train_s", ".1f"), ""]
+                lines += [
+                    "PSNR by colour evaluations per ray (n_color):",
+                    "",
+                    n_color_table(ok),
+                    "",
+                    "Training seconds by n_color:",
+                    "",
+                    n_color_table(ok, "train_s", ".1f"),
+                    "",
+                ]
             if ok.integrator.nunique() > 1 and ok.field.nunique() > 1 and not budget_swept(ok):
                 lines += ["PSNR, field × integrator:", "", pivot_table(ok, "psnr"), ""]
             if not ok.empty:
@@ -271,29 +336,51 @@ def write_report(results_dir: Path, out: Path, title: str | None = None,
                 p1, p2 = fig_dir / f"{tag}_psnr_vs_time.png", fig_dir / f"{tag}_psnr_vs_samples.png"
                 plot_psnr_vs_time(ok, p1)
                 plot_psnr_vs_samples(ok, p2)
-                lines += [f"![PSNR vs train time]({_rel(p1, out.parent)})",
-                          f"![PSNR vs colour samples]({_rel(p2, out.parent)})", ""]
+                lines += [
+                    f"![PSNR vs train time]({_rel(p1, out.parent)})",
+                    f"![PSNR vs colour samples]({_rel(p2, out.parent)})",
+                    "",
+                ]
                 p3 = fig_dir / f"{tag}_grid.png"
                 if image_grid(g, p3):
-                    lines += ["Test views: ground truth (top row), then each cell.", "",
-                              f"![image grid]({_rel(p3, out.parent)})", ""]
+                    lines += [
+                        "Test views: ground truth (top row), then each cell.",
+                        "",
+                        f"![image grid]({_rel(p3, out.parent)})",
+                        "",
+                    ]
         failed = df[df.status != STATUS_OK]
         if not failed.empty:
-            lines += ["## Failed cells", "",
-                      _md(failed[["scene", "field", "integrator", "error"]]), ""]
+            lines += [
+                "## Failed cells",
+                "",
+                _md(failed[["scene", "field", "integrator", "error"]]),
+                "",
+            ]
         st = seed_table(df)
         if st:
-            lines += ["## The seed's linear + square study", "",
-                      "The seed's published numbers come from its own scenes and protocol; "
-                      "our scenes (generated Lego-like meshes, 64×64, white background) differ, "
-                      "so compare orderings, not values.", "", st, ""]
+            lines += [
+                "## The seed's linear + square study",
+                "",
+                "The seed's published numbers come from its own scenes and protocol; "
+                "our scenes (generated Lego-like meshes, 64×64, white background) differ, "
+                "so compare orderings, not values.",
+                "",
+                st,
+                "",
+            ]
     for sec in extra_sections or []:
         if Path(sec).exists():
             lines += [Path(sec).read_text().strip(), ""]
-    lines += ["## Published numbers for context", "",
-              "Mean test PSNR / SSIM on NeRF-synthetic (800×800, 8 scenes, paper-scale GPU "
-              "training) as each paper reports them; our scenes, resolution and budgets differ.",
-              "", papers_table(), ""]
+    lines += [
+        "## Published numbers for context",
+        "",
+        "Mean test PSNR / SSIM on NeRF-synthetic (800×800, 8 scenes, paper-scale GPU "
+        "training) as each paper reports them; our scenes, resolution and budgets differ.",
+        "",
+        papers_table(),
+        "",
+    ]
     if problems:
         lines += ["## Invalid records (ignored)", ""] + [f"- {p}" for p in problems] + [""]
     out.write_text("\n".join(lines))
@@ -309,8 +396,12 @@ class ReportCallback:
 
     def on_multirun_end(self, config, **kwargs) -> None:
         out = Path(self.out_dir) / f"{self.name}.md"
-        path, df, _ = write_report(Path(config.results_dir), out, title=self.name,
-                                   extra_sections=[Path(p) for p in self.extra_sections])
+        path, df, _ = write_report(
+            Path(config.results_dir),
+            out,
+            title=self.name,
+            extra_sections=[Path(p) for p in self.extra_sections],
+        )
         n_failed = int((df.status != STATUS_OK).sum()) if not df.empty else 0
         print(f"[nvs-report] {len(df)} cells, {n_failed} failed -> report: {path}")
 
@@ -324,17 +415,31 @@ class ReportCallback:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="nvs-report", description=__doc__.splitlines()[0])
-    ap.add_argument("results_dir", type=Path,
-                    help="folder with result records (searched recursively)")
-    ap.add_argument("-o", "--out", type=Path, default=None,
-                    help="report path (default reports/<dir name>.md)")
+    ap.add_argument(
+        "results_dir", type=Path, help="folder with result records (searched recursively)"
+    )
+    ap.add_argument(
+        "-o", "--out", type=Path, default=None, help="report path (default reports/<dir name>.md)"
+    )
     ap.add_argument("--title", default=None)
-    ap.add_argument("--section", action="append", type=Path, default=[],
-                    help="a markdown file to include (e.g. the nvs-perf section); repeatable")
-    ap.add_argument("--strict", action="store_true",
-                    help="exit 1 if any cell failed, a record is invalid, or cells are missing")
-    ap.add_argument("--expect-cells", type=int, default=None,
-                    help="with --strict: the number of cells the sweep should have produced")
+    ap.add_argument(
+        "--section",
+        action="append",
+        type=Path,
+        default=[],
+        help="a markdown file to include (e.g. the nvs-perf section); repeatable",
+    )
+    ap.add_argument(
+        "--strict",
+        action="store_true",
+        help="exit 1 if any cell failed, a record is invalid, or cells are missing",
+    )
+    ap.add_argument(
+        "--expect-cells",
+        type=int,
+        default=None,
+        help="with --strict: the number of cells the sweep should have produced",
+    )
     a = ap.parse_args(argv)
     if not a.results_dir.is_dir():
         print(f"nvs-report: {a.results_dir} is not a folder of results", file=sys.stderr)
@@ -346,9 +451,13 @@ def main(argv=None) -> int:
     if a.strict:
         bad = []
         if n_failed:
-            bad.append(f"{n_failed} failed cell(s): "
-                       + "; ".join(f"{r.field}/{r.integrator}: {r.error}"
-                                   for r in df[df.status != STATUS_OK].itertuples()))
+            bad.append(
+                f"{n_failed} failed cell(s): "
+                + "; ".join(
+                    f"{r.field}/{r.integrator}: {r.error}"
+                    for r in df[df.status != STATUS_OK].itertuples()
+                )
+            )
         if problems:
             bad.append(f"{len(problems)} invalid record(s)")
         if a.expect_cells is not None and len(df) < a.expect_cells:

@@ -25,8 +25,18 @@ SCHEMA_VERSION = 1
 REQUIRED_KEYS = ("schema_version", "status", "cell", "config", "config_hash", "seed")
 REQUIRED_OK_KEYS = ("metrics", "timing")
 STATUS_OK, STATUS_FAILED = "ok", "failed"
-PACKAGES = ("torch", "numpy", "scipy", "trimesh", "pyrender", "scikit-image", "hydra-core",
-            "pandas", "matplotlib", "Pillow")
+PACKAGES = (
+    "torch",
+    "numpy",
+    "scipy",
+    "trimesh",
+    "pyrender",
+    "scikit-image",
+    "hydra-core",
+    "pandas",
+    "matplotlib",
+    "Pillow",
+)
 
 
 class InvalidRecord(ValueError):
@@ -128,8 +138,11 @@ def git_info(repo_dir: Path | None = None) -> dict:
         ).stdout.strip()
         dirty = bool(
             subprocess.run(
-                ["git", "status", "--porcelain", "--untracked-files=no"], cwd=cwd,
-                capture_output=True, text=True, check=True,
+                ["git", "status", "--porcelain", "--untracked-files=no"],
+                cwd=cwd,
+                capture_output=True,
+                text=True,
+                check=True,
             ).stdout.strip()
         )
         return {"commit": commit, "dirty": dirty}

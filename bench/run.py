@@ -24,18 +24,18 @@ import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
-from bench import results as R
-from bench.data import rays_from_images
-from bench.evaluate import evaluate_views
-from bench.train import TrainingDiverged, train_field
+from nvsbench.bench import results as R
+from nvsbench.bench.data import rays_from_images
+from nvsbench.bench.evaluate import evaluate_views
+from nvsbench.bench.train import TrainingDiverged, train_field
+from nvsbench.configs import CONFIG_DIR as CONFIG_ROOT
 
 # Keys of the composed config that name *where* and *how often* things run, not *what* is
 # measured: they are left out of the cell's identity (its config hash).
 NON_IDENTITY_KEYS = ("results_dir", "cache_dir", "rerun", "threads", "n_jobs", "progress")
 # How often the peak-memory monitor samples the resident set size.
 MEMORY_SAMPLE_S = 0.05
-# Absolute, so Hydra finds configs/ both from a console script and from `python -m`.
-CONFIG_DIR = str(Path(__file__).resolve().parent.parent / "configs")
+CONFIG_DIR = str(CONFIG_ROOT)
 
 
 def resolve_device(name: str) -> str:
@@ -102,18 +102,25 @@ def wall_time_steps(cfg: DictConfig) -> tuple[int, dict]:
     root = Path(str(b.get("calibrate_from") or ""))
     ref_budget = str(b.get("reference") or "")
     if not root.parts or not ref_budget:
-        raise ValueError("budget.wall_s needs budget.calibrate_from (a results dir of the "
-                         "equal-steps sweep) and budget.reference (its budget name)")
+        raise ValueError(
+            "budget.wall_s needs budget.calibrate_from (a results dir of the "
+            "equal-steps sweep) and budget.reference (its budget name)"
+        )
     want = OmegaConf.to_container(cfg, resolve=True)
     want["field"].pop("steps", None)
     device = resolve_device(cfg.device)
     records, _ = R.find_records(root / str(cfg.scene.name)) if root.exists() else ([], [])
     for rec in records:
         c = rec["config"]
-        if (rec["status"] == R.STATUS_OK and c["budget"]["name"] == ref_budget
-                and c["field"] == want["field"] and c["integrator"] == want["integrator"]
-                and c["scene"] == want["scene"] and c["seed"] == want["seed"]
-                and c["device"] == device):
+        if (
+            rec["status"] == R.STATUS_OK
+            and c["budget"]["name"] == ref_budget
+            and c["field"] == want["field"]
+            and c["integrator"] == want["integrator"]
+            and c["scene"] == want["scene"]
+            and c["seed"] == want["seed"]
+            and c["device"] == device
+        ):
             ref_steps, ref_s = int(rec["train"]["steps_done"]), float(rec["timing"]["train_s"])
             steps = max(1, round(ref_steps * float(b.wall_s) / ref_s))
             return steps, {"record": rec["cell"], "steps": ref_steps, "train_s": ref_s}
@@ -219,7 +226,7 @@ def run_cell(cfg: DictConfig) -> dict:
         with PeakMemory() as mem:
             phase = "dataset"
             t0 = time.perf_counter()
-            from scenes.generate import load_scene
+            from nvsbench.scenes.generate import load_scene
 
             dataset = load_scene(cfg.scene, cfg.cache_dir)
             train_split, test_split = dataset.split("train"), dataset.split("test")
@@ -229,7 +236,9 @@ def run_cell(cfg: DictConfig) -> dict:
                 train_split.images, train_split.poses, train_split.focal, dataset.aabb
             )
             test_rays = rays_from_images(
-                test_split.images[:n_test], test_split.poses[:n_test], test_split.focal,
+                test_split.images[:n_test],
+                test_split.poses[:n_test],
+                test_split.focal,
                 dataset.aabb,
             )
             rec["dataset"] = {
@@ -257,17 +266,25 @@ def run_cell(cfg: DictConfig) -> dict:
             optim = cfg.field.optim
             batch_rays = int(cfg.budget.get("batch_rays") or optim.batch_rays)
             tr = train_field(
-                field_module, integrator, train_rays,
-                steps=steps, batch_rays=batch_rays, lr=float(optim.lr),
+                field_module,
+                integrator,
+                train_rays,
+                steps=steps,
+                batch_rays=batch_rays,
+                lr=float(optim.lr),
                 lr_final=None if optim.get("lr_final") is None else float(optim.lr_final),
-                seed=int(cfg.seed), device=device,
+                seed=int(cfg.seed),
+                device=device,
                 time_limit_s=cfg.budget.get("time_limit_s"),
                 progress=resolve_progress(cfg.progress),
             )
             timing["train_s"] = tr.train_s
             rec["train"] = {
-                "steps": steps, "steps_done": tr.steps_done, "batch_rays": batch_rays,
-                "rays_per_s": tr.rays_per_s, "final_train_psnr": tr.final_psnr,
+                "steps": steps,
+                "steps_done": tr.steps_done,
+                "batch_rays": batch_rays,
+                "rays_per_s": tr.rays_per_s,
+                "final_train_psnr": tr.final_psnr,
                 "stopped_by_time": tr.stopped_by_time,
                 "loss_curve": tr.losses[:: max(1, len(tr.losses) // 100)],
                 "density_evals_per_ray": tr.density_evals_per_ray,
@@ -279,7 +296,10 @@ def run_cell(cfg: DictConfig) -> dict:
             phase = "evaluate"
             t0 = time.perf_counter()
             ev = evaluate_views(
-                field_module, integrator, test_rays.to(device), out / "renders",
+                field_module,
+                integrator,
+                test_rays.to(device),
+                out / "renders",
                 chunk_rays=int(cfg.eval.chunk_rays),
             )
             timing["eval_s"] = time.perf_counter() - t0
@@ -291,8 +311,10 @@ def run_cell(cfg: DictConfig) -> dict:
         }
         rec["renders"] = ev["files"]
         rec["protocol"] = ev["protocol"]
-        rec["memory"] = {"peak_rss_mb": mem.peak / 2**20,
-                         "cuda_peak_mb": None if mem.cuda_peak is None else mem.cuda_peak / 2**20}
+        rec["memory"] = {
+            "peak_rss_mb": mem.peak / 2**20,
+            "cuda_peak_mb": None if mem.cuda_peak is None else mem.cuda_peak / 2**20,
+        }
         rec["status"] = R.STATUS_OK
     except Exception as e:  # one failing cell must not stop the sweep
         rec["status"] = R.STATUS_FAILED
@@ -321,7 +343,7 @@ def run(cfg: DictConfig):
     if task == "cell":
         return run_cell(cfg)
     if task == "oned":
-        from bench.oned import run_from_bench
+        from nvsbench.bench.oned import run_from_bench
 
         return run_from_bench(cfg)
     raise ValueError(f"unknown task={task!r}; choose 'cell' or 'oned'")

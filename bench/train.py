@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import torch
 from torch import Tensor
 
-from bench.data import RayBatch, composite_render
+from nvsbench.bench.data import RayBatch, composite_render
 
 # Adam's epsilon: the PyTorch default is 1e-8; hash tables and grids with tiny gradients train
 # better with a smaller one (Instant-NGP uses 1e-15). Fields can override per group.

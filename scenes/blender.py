@@ -33,7 +33,7 @@ from pathlib import Path, PurePosixPath, PureWindowsPath
 import numpy as np
 from PIL import Image
 
-from scenes.cameras import focal_from_fov
+from nvsbench.scenes.cameras import focal_from_fov
 
 SPLITS = ("train", "val", "test")
 METADATA_FILE = "nvs_meta.json"
@@ -209,8 +209,12 @@ def write_split(
         if depth is not None:
             np.save(root / f"{rel}{DEPTH_SUFFIX}", np.asarray(depth[i], dtype=np.float32))
             written.append(f"{rel}{DEPTH_SUFFIX}")
-        frames.append({"file_path": f"./{rel}",
-                       "transform_matrix": np.asarray(poses[i], dtype=np.float64).tolist()})
+        frames.append(
+            {
+                "file_path": f"./{rel}",
+                "transform_matrix": np.asarray(poses[i], dtype=np.float64).tolist(),
+            }
+        )
     doc = {"camera_angle_x": float(camera_angle_x), "frames": frames}
     name = f"transforms_{split}.json"
     (root / name).write_text(json.dumps(doc, indent=2))
@@ -257,8 +261,12 @@ def _safe_image_path(root: Path, file_path, where: str) -> Path:
     """Resolve a frame's ``file_path`` inside ``root``; refuse anything that escapes it."""
     if not isinstance(file_path, str) or not file_path:
         raise DatasetError(f"{where}: 'file_path' must be a non-empty string, got {file_path!r}")
-    if (PurePosixPath(file_path).is_absolute() or PureWindowsPath(file_path).is_absolute()
-            or PureWindowsPath(file_path).drive or file_path.startswith(("/", "\\"))):
+    if (
+        PurePosixPath(file_path).is_absolute()
+        or PureWindowsPath(file_path).is_absolute()
+        or PureWindowsPath(file_path).drive
+        or file_path.startswith(("/", "\\"))
+    ):
         raise DatasetError(
             f"{where}: 'file_path' {file_path!r} is absolute; paths must be relative to the "
             f"dataset folder {root}"
@@ -326,8 +334,9 @@ def read_split(root: Path, split: str, downscale: int = 1) -> BlenderSplit:
     try:
         angle = float(doc["camera_angle_x"])
     except (TypeError, ValueError) as e:
-        raise DatasetError(f"{tpath}: 'camera_angle_x' must be a number, got "
-                           f"{doc['camera_angle_x']!r}") from e
+        raise DatasetError(
+            f"{tpath}: 'camera_angle_x' must be a number, got {doc['camera_angle_x']!r}"
+        ) from e
     frames = doc.get("frames")
     if not isinstance(frames, list) or not frames:
         raise DatasetError(f"{tpath}: key 'frames' must be a non-empty list")
@@ -365,9 +374,7 @@ def read_split(root: Path, split: str, downscale: int = 1) -> BlenderSplit:
         file_paths.append(fr["file_path"])
     h, w = size
     if h % downscale or w % downscale:
-        raise DatasetError(
-            f"{tpath}: image size {w}x{h} is not divisible by downscale={downscale}"
-        )
+        raise DatasetError(f"{tpath}: image size {w}x{h} is not divisible by downscale={downscale}")
     images = np.stack(images)
     if downscale > 1:
         images = np.stack([downsample_straight(im, downscale) for im in images])
@@ -411,5 +418,6 @@ def load_blender(root, downscale: int = 1) -> BlenderDataset:
                 raise DatasetError(f"{meta_path}: 'aabb' must be [[min x,y,z], [max x,y,z]]")
     if not isinstance(downscale, int) or downscale < 1:
         raise ValueError(f"downscale must be a positive integer, got {downscale!r}")
-    return BlenderDataset(root=root, aabb=aabb, metadata=metadata, available_splits=available,
-                          downscale=downscale)
+    return BlenderDataset(
+        root=root, aabb=aabb, metadata=metadata, available_splits=available, downscale=downscale
+    )

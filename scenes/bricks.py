@@ -138,15 +138,19 @@ def studs(nx: int, ny: int, corner, top_z: float) -> list[trimesh.Trimesh]:
                 radius=STUD_RADIUS, height=STUD_HEIGHT, sections=STUD_SECTIONS
             )
             s.apply_translation(
-                [corner[0] + (i + 0.5) * PITCH, corner[1] + (j + 0.5) * PITCH,
-                 top_z + 0.5 * STUD_HEIGHT]
+                [
+                    corner[0] + (i + 0.5) * PITCH,
+                    corner[1] + (j + 0.5) * PITCH,
+                    top_z + 0.5 * STUD_HEIGHT,
+                ]
             )
             out.append(s)
     return out
 
 
-def brick(nx: int, ny: int, corner=(0.0, 0.0, 0.0), height: float = BRICK_HEIGHT,
-          with_studs: bool = True) -> trimesh.Trimesh:
+def brick(
+    nx: int, ny: int, corner=(0.0, 0.0, 0.0), height: float = BRICK_HEIGHT, with_studs: bool = True
+) -> trimesh.Trimesh:
     """An ``nx × ny`` brick (or plate, ``height=PLATE_HEIGHT``): box body plus studs on top.
 
     The body occupies ``[x, x+nx] × [y, y+ny] × [z, z+height]`` (inset by ``BRICK_GAP``
@@ -155,8 +159,12 @@ def brick(nx: int, ny: int, corner=(0.0, 0.0, 0.0), height: float = BRICK_HEIGHT
     if nx < 1 or ny < 1:
         raise ValueError(f"brick footprint must be at least 1x1, got {nx}x{ny}")
     x, y, z = (float(c) for c in corner)
-    parts = [box([nx * PITCH - 2 * BRICK_GAP, ny * PITCH - 2 * BRICK_GAP, height],
-                 [x + BRICK_GAP, y + BRICK_GAP, z])]
+    parts = [
+        box(
+            [nx * PITCH - 2 * BRICK_GAP, ny * PITCH - 2 * BRICK_GAP, height],
+            [x + BRICK_GAP, y + BRICK_GAP, z],
+        )
+    ]
     if with_studs:
         parts += studs(nx, ny, (x, y), z + height)
     return trimesh.util.concatenate(parts)
@@ -206,9 +214,14 @@ def _truck_parts(s: BrickScene, cab_window: str) -> None:
         s.add(box([1.6, 0.06, win_h], [7.9, y, win_z]), cab_window)
     # Headlights.
     for y in (0.6, 3.4):
-        s.add(wheel([10.0, y, bed_z + 0.6], 0.25, 0.1).apply_transform(
-            trimesh.transformations.rotation_matrix(np.pi / 2, [0, 0, 1], [10.0, y, bed_z + 0.6])
-        ), "white")
+        s.add(
+            wheel([10.0, y, bed_z + 0.6], 0.25, 0.1).apply_transform(
+                trimesh.transformations.rotation_matrix(
+                    np.pi / 2, [0, 0, 1], [10.0, y, bed_z + 0.6]
+                )
+            ),
+            "white",
+        )
     # Cargo bed: yellow floor with studs, side and back walls, a green crate.
     s.add(brick(7, 4, (0, 0, bed_z), PLATE_HEIGHT), "yellow")
     wall_z = bed_z + PLATE_HEIGHT

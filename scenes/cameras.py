@@ -93,9 +93,7 @@ def hemisphere_poses(
 def orbit_poses(n: int, radius: float, elevation_deg: float = 30.0) -> np.ndarray:
     """``[n, 4, 4]`` poses evenly spaced on a circular orbit at a fixed elevation."""
     el = math.radians(elevation_deg)
-    return np.stack(
-        [look_at(sphere_point(radius, 2.0 * math.pi * k / n, el)) for k in range(n)]
-    )
+    return np.stack([look_at(sphere_point(radius, 2.0 * math.pi * k / n, el)) for k in range(n)])
 
 
 def pixel_directions_camera(height: int, width: int, focal: float, dtype=torch.float32) -> Tensor:

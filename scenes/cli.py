@@ -10,20 +10,18 @@ nothing into the working directory.
 from __future__ import annotations
 
 import time
-from pathlib import Path
 
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
-# The repository's configs/ folder, found from this file. Absolute on purpose: a relative
-# config_path is resolved as a Python package ("configs") when the console script runs, and
-# configs/ is not a package.
-CONFIG_PATH = str(Path(__file__).resolve().parent.parent / "configs")
+from nvsbench.configs import CONFIG_DIR
+
+CONFIG_PATH = str(CONFIG_DIR)
 
 
 def run(cfg: DictConfig) -> dict:
     """Generate the dataset described by ``cfg`` (``scene``, ``out``, ``overwrite``)."""
-    from scenes.generate import generate_dataset
+    from nvsbench.scenes.generate import generate_dataset
 
     scene = OmegaConf.to_container(cfg.scene, resolve=True)
     t0 = time.perf_counter()

@@ -39,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from scenes.blender import (
+from nvsbench.scenes.blender import (
     MESH_FILE,
     BlenderDataset,
     load_blender,
@@ -47,8 +47,8 @@ from scenes.blender import (
     write_metadata,
     write_split,
 )
-from scenes.bricks import SCENE_AABB, SCENES, build_scene
-from scenes.cameras import focal_from_fov, hemisphere_poses, orbit_poses
+from nvsbench.scenes.bricks import SCENE_AABB, SCENES, build_scene
+from nvsbench.scenes.cameras import focal_from_fov, hemisphere_poses, orbit_poses
 
 # Bump when a change to the scenes, lights or renderer changes generated pixels: it is part of
 # the cache key and of every dataset's metadata.
@@ -103,18 +103,26 @@ def camera_poses(cfg: Mapping) -> dict[str, np.ndarray]:
     out = {}
     for split, stream in (("train", TRAIN_STREAM), ("val", VAL_STREAM)):
         rng = np.random.default_rng([int(cfg["seed"]), stream])
-        out[split] = hemisphere_poses(
-            int(cfg[f"n_{split}"]), float(cfg["radius"]), rng,
-            float(cfg["min_elevation_deg"]), float(cfg["max_elevation_deg"]),
-        ) if int(cfg[f"n_{split}"]) > 0 else np.zeros((0, 4, 4))
-    out["test"] = orbit_poses(int(cfg["n_test"]), float(cfg["radius"]),
-                              float(cfg["test_elevation_deg"]))
+        out[split] = (
+            hemisphere_poses(
+                int(cfg[f"n_{split}"]),
+                float(cfg["radius"]),
+                rng,
+                float(cfg["min_elevation_deg"]),
+                float(cfg["max_elevation_deg"]),
+            )
+            if int(cfg[f"n_{split}"]) > 0
+            else np.zeros((0, 4, 4))
+        )
+    out["test"] = orbit_poses(
+        int(cfg["n_test"]), float(cfg["radius"]), float(cfg["test_elevation_deg"])
+    )
     return out
 
 
 def _write_dataset(cfg: dict, root: Path) -> dict:
     """Render and write every split of a generated scene into ``root`` (which must exist)."""
-    from scenes.render import render_views  # imports pyrender (EGL) only when rendering
+    from nvsbench.scenes.render import render_views  # imports pyrender (EGL) only when rendering
 
     t0 = time.perf_counter()
     scene = build_scene(cfg["name"])

@@ -38,9 +38,9 @@ import numpy as np  # noqa: E402
 import pyrender  # noqa: E402
 import trimesh  # noqa: E402
 
-from scenes.blender import downsample_premultiplied  # noqa: E402
-from scenes.bricks import BrickScene  # noqa: E402
-from scenes.cameras import look_at  # noqa: E402
+from nvsbench.scenes.blender import downsample_premultiplied  # noqa: E402
+from nvsbench.scenes.bricks import BrickScene  # noqa: E402
+from nvsbench.scenes.cameras import look_at  # noqa: E402
 
 # Fixed world lights: (position the light shines from, towards the origin; intensity).
 # A key light, a weaker fill from the opposite side and a rim light from behind-above.
@@ -76,17 +76,23 @@ def _pyrender_scene(scene: BrickScene) -> pyrender.Scene:
     opaque: dict[str, list] = {}
     for part in scene.parts:
         if part.material.transparent:
-            sc.add(pyrender.Mesh.from_trimesh(part.mesh, material=_material(part.material),
-                                              smooth=False))
+            sc.add(
+                pyrender.Mesh.from_trimesh(
+                    part.mesh, material=_material(part.material), smooth=False
+                )
+            )
         else:
             opaque.setdefault(part.material.name, []).append(part)
     for parts in opaque.values():
         mesh = trimesh.util.concatenate([p.mesh for p in parts])
-        sc.add(pyrender.Mesh.from_trimesh(mesh, material=_material(parts[0].material),
-                                          smooth=False))
+        sc.add(
+            pyrender.Mesh.from_trimesh(mesh, material=_material(parts[0].material), smooth=False)
+        )
     for position, intensity in LIGHTS:
-        sc.add(pyrender.DirectionalLight(color=np.ones(3), intensity=intensity),
-               pose=look_at(np.asarray(position)))
+        sc.add(
+            pyrender.DirectionalLight(color=np.ones(3), intensity=intensity),
+            pose=look_at(np.asarray(position)),
+        )
     return sc
 
 
@@ -120,8 +126,9 @@ def render_views(
     far = float(np.linalg.norm(poses[:, :3, 3], axis=-1).max()) + Z_FAR_MARGIN
     cx, cy = 0.5 * ww, 0.5 * hh
     depth_shift = 0.0 if s % 2 else 0.5  # odd factors already have a fine pixel at the centre
-    cam = pyrender.IntrinsicsCamera(fx=focal * s, fy=focal * s, cx=cx, cy=cy, znear=Z_NEAR,
-                                    zfar=far)
+    cam = pyrender.IntrinsicsCamera(
+        fx=focal * s, fy=focal * s, cx=cx, cy=cy, znear=Z_NEAR, zfar=far
+    )
     cam_node = sc.add(cam, pose=np.eye(4))
     seg_map = {node: SEG_COLOUR for node in sc.mesh_nodes}
     renderer = pyrender.OffscreenRenderer(ww, hh)
@@ -154,7 +161,7 @@ def render_views(
             cam.cx, cam.cy = cx + depth_shift, cy + depth_shift
             _, d = renderer.render(sc, flags=pyrender.RenderFlags.SEG, seg_node_map=seg_map)
             cam.cx, cam.cy = cx, cy
-            depth[k] = np.asarray(d, dtype=np.float32)[s // 2::s, s // 2::s]
+            depth[k] = np.asarray(d, dtype=np.float32)[s // 2 :: s, s // 2 :: s]
     finally:
         renderer.delete()
     return rgba, depth

@@ -82,8 +82,11 @@ class Profile1D:
     def tensors(self, dtype=torch.float64, device=None) -> tuple[Tensor, Tensor, Tensor]:
         """``(t [K], sigma [K], rgb [K, 3])`` as tensors."""
         kw = {"dtype": dtype, "device": device}
-        return (torch.tensor(self.t, **kw), torch.tensor(self.sigma, **kw),
-                torch.tensor(self.rgb, **kw))
+        return (
+            torch.tensor(self.t, **kw),
+            torch.tensor(self.sigma, **kw),
+            torch.tensor(self.rgb, **kw),
+        )
 
 
 def load_profile(name_or_path: str | Path) -> Profile1D:
@@ -100,8 +103,9 @@ def load_profile(name_or_path: str | Path) -> Profile1D:
         if key not in d:
             raise KeyError(f"1D volume file {path.name} lacks key {key!r} (needs t, sigma, rgb)")
     rgb = tuple(tuple(float(v) for v in row) for row in d["rgb"])
-    return Profile1D(str(d.get("name", path.stem)), tuple(map(float, d["t"])),
-                     tuple(map(float, d["sigma"])), rgb)
+    return Profile1D(
+        str(d.get("name", path.stem)), tuple(map(float, d["t"])), tuple(map(float, d["sigma"])), rgb
+    )
 
 
 def _check_knots(t_knots: Tensor, sigma: Tensor) -> None:
@@ -184,9 +188,16 @@ def _j_moments(a: Tensor, n_max: int) -> list[Tensor]:
     j = torch.arange(J_SERIES_TERMS, dtype=a.dtype, device=a.device)
     log_fact = torch.lgamma(j + 1.0)
     # (-a)^j / j! without overflow: powers by repeated product.
-    powers = torch.cumprod(torch.cat([torch.ones_like(a_s)[..., None],
-                                      (-a_s)[..., None].expand(*a.shape, J_SERIES_TERMS - 1)],
-                                     -1), -1)
+    powers = torch.cumprod(
+        torch.cat(
+            [
+                torch.ones_like(a_s)[..., None],
+                (-a_s)[..., None].expand(*a.shape, J_SERIES_TERMS - 1),
+            ],
+            -1,
+        ),
+        -1,
+    )
     coef = powers * torch.exp(-log_fact)
     series = [(coef / (n + j + 1.0)).sum(-1) for n in range(n_max + 1)]
     # Upward recursion from J_0 = (1 - e^{-a}) / a, on a clamped into its domain.
@@ -220,10 +231,12 @@ def segment_f(a: Tensor, b: Tensor) -> Tensor:
     # |b| small: Σ_k (-b)^k / k! J_{2k}(a).
     bs = b.clamp(-SLOPE_SERIES_MAX, SLOPE_SERIES_MAX)
     moments = _j_moments(a, 2 * (SLOPE_SERIES_TERMS - 1))
-    f_ser = sum(((-bs) ** k / math.factorial(k)) * moments[2 * k]
-                for k in range(SLOPE_SERIES_TERMS))
-    return torch.where(b > SLOPE_SERIES_MAX, f_pos,
-                       torch.where(b < -SLOPE_SERIES_MAX, f_neg, f_ser))
+    f_ser = sum(
+        ((-bs) ** k / math.factorial(k)) * moments[2 * k] for k in range(SLOPE_SERIES_TERMS)
+    )
+    return torch.where(
+        b > SLOPE_SERIES_MAX, f_pos, torch.where(b < -SLOPE_SERIES_MAX, f_neg, f_ser)
+    )
 
 
 def exact_render(t_knots: Tensor, sigma: Tensor, rgb: Tensor) -> tuple[Tensor, Tensor, Tensor]:

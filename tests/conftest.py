@@ -34,7 +34,7 @@ def scene_cache(tmp_path_factory) -> Path:
 @pytest.fixture(scope="session")
 def lego_brick_32(scene_cache):
     """``BlenderDataset`` of ``lego_brick`` at 32x32: 8 train, 2 val, 2 test views."""
-    from scenes.generate import load_scene
+    from nvsbench.scenes.generate import load_scene
 
     return load_scene(scene_config("lego_brick", **TINY_SCENE), scene_cache)
 
@@ -42,6 +42,6 @@ def lego_brick_32(scene_cache):
 @pytest.fixture(scope="session")
 def lego_truck_32(scene_cache):
     """``BlenderDataset`` of ``lego_truck`` at 32x32: 8 train, 2 val, 2 test views."""
-    from scenes.generate import load_scene
+    from nvsbench.scenes.generate import load_scene
 
     return load_scene(scene_config("lego_truck", **TINY_SCENE), scene_cache)

@@ -10,9 +10,9 @@ from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 from omegaconf import OmegaConf, open_dict
 
-from bench.run import resolve_steps
-from methods.integrators.base import Integrator, RenderOut
-from methods.rays import Rays
+from nvsbench.bench.run import resolve_steps
+from nvsbench.methods.integrators.base import Integrator, RenderOut
+from nvsbench.methods.rays import Rays
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 AABB = [[-1.0, -1.0, -1.0], [1.0, 1.0, 1.0]]
@@ -56,8 +56,7 @@ def test_integrator_config_instantiates_and_renders(integrator):
     field = instantiate(cfg.field.impl, aabb=AABB)
     o = torch.tensor([[0.0, 0.0, 3.0]]).repeat(4, 1)
     d = torch.nn.functional.normalize(torch.randn(4, 3) * 0.1 + torch.tensor([0, 0, -1.0]), dim=-1)
-    out = integ.render(field, Rays(o, d), torch.full((4,), 2.0), torch.full((4,), 4.0),
-                       train=False)
+    out = integ.render(field, Rays(o, d), torch.full((4,), 2.0), torch.full((4,), 4.0), train=False)
     assert isinstance(out, RenderOut) and out.rgb.shape == (4, 3)
 
 

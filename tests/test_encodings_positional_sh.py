@@ -9,8 +9,8 @@ import pytest
 import torch
 from scipy.special import lpmv
 
-from methods.encodings import sh
-from methods.encodings.sh import SHEncoding, eval_sh, sh_basis, sh_dim
+from nvsbench.methods.encodings import sh
+from nvsbench.methods.encodings.sh import SHEncoding, eval_sh, sh_basis, sh_dim
 
 # Gauss–Legendre in cos θ times a uniform φ grid integrates polynomials of degree ≤ 2·N_GL - 1
 # in z and trigonometric polynomials of order < N_PHI in φ exactly: products of two degree-3
@@ -44,8 +44,9 @@ def _real_sh_reference(d: np.ndarray, lmax: int) -> np.ndarray:
     for l in range(lmax + 1):
         for m in range(-l, l + 1):
             am = abs(m)
-            n = math.sqrt((2 * l + 1) / (4 * math.pi) * math.factorial(l - am)
-                          / math.factorial(l + am))
+            n = math.sqrt(
+                (2 * l + 1) / (4 * math.pi) * math.factorial(l - am) / math.factorial(l + am)
+            )
             p = lpmv(am, l, np.cos(theta))
             if m == 0:
                 cols.append(n * p)
@@ -136,34 +137,40 @@ PE_TOL = 1e-5  # cos(y) evaluated as sin(y + π/2): float32 rounding of y + π/2
 @pytest.mark.parametrize("include_input", [True, False])
 @pytest.mark.parametrize("n_freq", [1, 4, 10])
 def test_positional_matches_reference_and_dims(include_input, n_freq):
-    from methods.encodings.positional import PositionalEncoding, positional_encoding_reference
+    from nvsbench.methods.encodings.positional import (
+        PositionalEncoding,
+        positional_encoding_reference,
+    )
 
     enc = PositionalEncoding(3, n_freq, include_input)
     x = torch.rand(4, 6, 3) * 2 - 1
     y = enc(x)
     assert enc.out_dim == 3 * (2 * n_freq + int(include_input)) == y.shape[-1]
     assert y.shape[:-1] == (4, 6)
-    torch.testing.assert_close(y, positional_encoding_reference(x, n_freq, include_input),
-                               atol=PE_TOL, rtol=0)
+    torch.testing.assert_close(
+        y, positional_encoding_reference(x, n_freq, include_input), atol=PE_TOL, rtol=0
+    )
     x64 = x.double()
-    torch.testing.assert_close(enc(x64), positional_encoding_reference(x64, n_freq, include_input),
-                               atol=1e-12, rtol=0)
+    torch.testing.assert_close(
+        enc(x64), positional_encoding_reference(x64, n_freq, include_input), atol=1e-12, rtol=0
+    )
 
 
 def test_positional_closed_form_values_and_gradient():
-    from methods.encodings.positional import PositionalEncoding
+    from nvsbench.methods.encodings.positional import PositionalEncoding
 
     enc = PositionalEncoding(1, 3, include_input=True)
     x = torch.tensor([[0.3]], dtype=torch.float64)
-    expect = [0.3] + [math.sin(2**k * 0.3) for k in range(3)] + [math.cos(2**k * 0.3)
-                                                                    for k in range(3)]
+    expect = (
+        [0.3] + [math.sin(2**k * 0.3) for k in range(3)] + [math.cos(2**k * 0.3) for k in range(3)]
+    )
     torch.testing.assert_close(enc(x)[0], torch.tensor(expect, dtype=torch.float64))
     xg = torch.rand(5, 3, dtype=torch.float64, requires_grad=True)
     assert torch.autograd.gradcheck(PositionalEncoding(3, 4), (xg,))
 
 
 def test_positional_errors():
-    from methods.encodings.positional import PositionalEncoding
+    from nvsbench.methods.encodings.positional import PositionalEncoding
 
     with pytest.raises(ValueError, match=r"\[\.\.\., 3\]"):
         PositionalEncoding(3, 2)(torch.zeros(5, 2))

@@ -7,13 +7,13 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from methods.encodings.grid import inverse_softplus
-from methods.fields.dvgo import DVGO, DVGOVertexDensity, density_shift
-from methods.fields.grid_optical_depth import simpson_optical_depth
-from methods.fields.ours_grid import OursGrid
-from methods.fields.plenoxels import Plenoxels
-from methods.rays import Rays
-from scenes.cameras import ray_aabb
+from nvsbench.methods.encodings.grid import inverse_softplus
+from nvsbench.methods.fields.dvgo import DVGO, DVGOVertexDensity, density_shift
+from nvsbench.methods.fields.grid_optical_depth import simpson_optical_depth
+from nvsbench.methods.fields.ours_grid import OursGrid
+from nvsbench.methods.fields.plenoxels import Plenoxels
+from nvsbench.methods.rays import Rays
+from nvsbench.scenes.cameras import ray_aabb
 
 AABB = [[-1.0, -1.0, -1.0], [1.0, 1.0, 1.0]]
 
@@ -101,8 +101,15 @@ def _with_raw(field, raw, rays, t):
 
 
 def test_ours_grid_prune_masks_empty_space_honestly():
-    f = OursGrid(AABB, resolution=9, upsample_to=[], upsample_at=[], init_density=1e-3,
-                 prune_at=[0.5], prune_threshold=0.1)
+    f = OursGrid(
+        AABB,
+        resolution=9,
+        upsample_to=[],
+        upsample_at=[],
+        init_density=1e-3,
+        prune_at=[0.5],
+        prune_threshold=0.1,
+    )
     with torch.no_grad():
         f.raw[0, 4, 4, 4] = 5.0  # one dense vertex at the centre
     f.on_step(50, 100)
@@ -130,7 +137,7 @@ def test_plenoxels_prune_removes_empty_keeps_occupied():
     off = ~f.occupied(x)
     assert (f.density(x)[off] == 0).all()
     # pruned voxels are never evaluated by query_field
-    from methods.integrators.query import query_field
+    from nvsbench.methods.integrators.query import query_field
 
     rays = rays_through_box(64, 8, torch.float32)
     near, far, _ = ray_aabb(rays.origins, rays.directions, f.aabb)
@@ -177,8 +184,9 @@ def test_dvgo_density_shift_starts_near_empty():
     voxel = 2.0 / 32
     shift = density_shift(1e-2, voxel)
     assert 1 - math.exp(-F.softplus(torch.tensor(shift)).item() * voxel) == pytest.approx(1e-2)
-    f = DVGO(AABB, coarse_resolution=9, alpha_init_coarse=1e-3, fine_resolutions=[9],
-             fine_upsample_at=[])
+    f = DVGO(
+        AABB, coarse_resolution=9, alpha_init_coarse=1e-3, fine_resolutions=[9], fine_upsample_at=[]
+    )
     x, _ = points(100, 14)
     coarse_voxel = 2.0 / 8
     alpha = 1 - torch.exp(-f.density(x) * coarse_voxel)
@@ -187,8 +195,15 @@ def test_dvgo_density_shift_starts_near_empty():
 
 @pytest.mark.parametrize("cls", [DVGO, DVGOVertexDensity])
 def test_dvgo_stage_switch_masks_by_coarse_occupancy(cls):
-    f = cls(AABB, coarse_resolution=9, coarse_frac=0.3, fine_resolutions=[9, 17],
-            fine_upsample_at=[0.6], alpha_init_coarse=1e-6, mask_alpha_threshold=1e-3)
+    f = cls(
+        AABB,
+        coarse_resolution=9,
+        coarse_frac=0.3,
+        fine_resolutions=[9, 17],
+        fine_upsample_at=[0.6],
+        alpha_init_coarse=1e-6,
+        mask_alpha_threshold=1e-3,
+    )
     names = [g["name"] for g in f.param_groups(0.1)]
     assert names == ["density", "color"]
     with torch.no_grad():
@@ -207,8 +222,14 @@ def test_dvgo_stage_switch_masks_by_coarse_occupancy(cls):
 
 @pytest.mark.parametrize("cls", [DVGO, DVGOVertexDensity])
 def test_dvgo_progressive_scaling_preserves_fine_field(cls):
-    f = cls(AABB, coarse_resolution=5, coarse_frac=0.1, fine_resolutions=[5, 9],
-            fine_upsample_at=[0.5], mask_alpha_threshold=0.0)
+    f = cls(
+        AABB,
+        coarse_resolution=5,
+        coarse_frac=0.1,
+        fine_resolutions=[5, 9],
+        fine_upsample_at=[0.5],
+        mask_alpha_threshold=0.0,
+    )
     f.on_step(10, 100)  # coarse -> fine (everything occupied with threshold 0)
     randomize_(f, 16, 0.5)
     x, d = points(2000, 17)
@@ -220,8 +241,14 @@ def test_dvgo_progressive_scaling_preserves_fine_field(cls):
 
 
 def test_dvgo_non_nested_scaling_preserves_raw_at_new_vertices():
-    f = DVGO(AABB, coarse_resolution=5, coarse_frac=0.1, fine_resolutions=[5, 8],
-             fine_upsample_at=[0.5], mask_alpha_threshold=0.0)
+    f = DVGO(
+        AABB,
+        coarse_resolution=5,
+        coarse_frac=0.1,
+        fine_resolutions=[5, 8],
+        fine_upsample_at=[0.5],
+        mask_alpha_threshold=0.0,
+    )
     f.on_step(10, 100)
     randomize_(f, 18)
     axes = [torch.linspace(-1, 1, 8)] * 3
@@ -252,18 +279,63 @@ def test_inverse_softplus_used_by_upsampling_is_accurate():
 OVERFIT = {
     # field factory, steps, batch rays, lr, samples, required loss drop factor (measured:
     # ours_grid 36x, plenoxels 55x, dvgo 32x from the first 5 to the last 10 steps)
-    "ours_grid": (lambda aabb: OursGrid(aabb, resolution=9, upsample_to=[17],
-                                        upsample_at=[0.4], lr_density=0.3, lr_features=0.05,
-                                        lr_mlp=0.01), 80, 512, 0.05, 32, 10.0),
-    "plenoxels": (lambda aabb: Plenoxels(aabb, resolution=9, upsample_to=[17],
-                                         upsample_at=[0.4], prune_at=[0.6],
-                                         prune_threshold=0.05, lr_density=1.0, lr_sh=0.1,
-                                         tv_density=1e-5, tv_sh=1e-4), 80, 512, 0.1, 32, 10.0),
-    "dvgo": (lambda aabb: DVGO(aabb, coarse_resolution=9, coarse_frac=0.3,
-                               fine_resolutions=[9, 17], fine_upsample_at=[0.5], hidden=32,
-                               feature_dim=8, alpha_init_coarse=1e-2, fine_init_from_coarse=True,
-                               lr_density=0.3, lr_color=0.1, lr_features=0.1, lr_mlp=0.01),
-             80, 512, 0.1, 32, 10.0),
+    "ours_grid": (
+        lambda aabb: OursGrid(
+            aabb,
+            resolution=9,
+            upsample_to=[17],
+            upsample_at=[0.4],
+            lr_density=0.3,
+            lr_features=0.05,
+            lr_mlp=0.01,
+        ),
+        80,
+        512,
+        0.05,
+        32,
+        10.0,
+    ),
+    "plenoxels": (
+        lambda aabb: Plenoxels(
+            aabb,
+            resolution=9,
+            upsample_to=[17],
+            upsample_at=[0.4],
+            prune_at=[0.6],
+            prune_threshold=0.05,
+            lr_density=1.0,
+            lr_sh=0.1,
+            tv_density=1e-5,
+            tv_sh=1e-4,
+        ),
+        80,
+        512,
+        0.1,
+        32,
+        10.0,
+    ),
+    "dvgo": (
+        lambda aabb: DVGO(
+            aabb,
+            coarse_resolution=9,
+            coarse_frac=0.3,
+            fine_resolutions=[9, 17],
+            fine_upsample_at=[0.5],
+            hidden=32,
+            feature_dim=8,
+            alpha_init_coarse=1e-2,
+            fine_init_from_coarse=True,
+            lr_density=0.3,
+            lr_color=0.1,
+            lr_features=0.1,
+            lr_mlp=0.01,
+        ),
+        80,
+        512,
+        0.1,
+        32,
+        10.0,
+    ),
 }
 
 
@@ -278,17 +350,18 @@ def one_thread():
 
 @pytest.mark.parametrize("name", list(OVERFIT))
 def test_overfit_lego_brick(name, lego_brick_32, one_thread):
-    from bench.data import rays_from_images
-    from bench.train import train_field
-    from methods.integrators.quadrature import Quadrature
+    from nvsbench.bench.data import rays_from_images
+    from nvsbench.bench.train import train_field
+    from nvsbench.methods.integrators.quadrature import Quadrature
 
     make, steps, batch, lr, samples, factor = OVERFIT[name]
     split = lego_brick_32.split("train")
     data = rays_from_images(split.images, split.poses, split.focal, lego_brick_32.aabb)
     torch.manual_seed(0)
     field = make(torch.as_tensor(lego_brick_32.aabb).tolist())
-    res = train_field(field, Quadrature(samples), data, steps=steps, batch_rays=batch, lr=lr,
-                      seed=0)
+    res = train_field(
+        field, Quadrature(samples), data, steps=steps, batch_rays=batch, lr=lr, seed=0
+    )
     first = sum(res.losses[:5]) / 5
     last = sum(res.losses[-10:]) / 10
     assert res.steps_done == steps
@@ -296,8 +369,8 @@ def test_overfit_lego_brick(name, lego_brick_32, one_thread):
 
 
 def test_sampled_tv_equals_full_tv_when_every_voxel_is_alike():
-    from methods.encodings.grid import channels_first, total_variation
-    from methods.fields.plenoxels import sampled_total_variation
+    from nvsbench.methods.encodings.grid import channels_first, total_variation
+    from nvsbench.methods.fields.plenoxels import sampled_total_variation
 
     res = (5, 6, 7)
     axes = [torch.linspace(0, 1, r, dtype=torch.float64) for r in res]
@@ -305,13 +378,25 @@ def test_sampled_tv_equals_full_tv_when_every_voxel_is_alike():
     grid_cl = torch.stack([2 * gx + gy, gz - 3 * gy], dim=-1)  # affine: same TV in each voxel
     full = total_variation(channels_first(grid_cl))
     mask = torch.ones(4, 5, 6, dtype=torch.bool)
-    sampled = sampled_total_variation(grid_cl.reshape(-1, 2), res, mask, 50,
-                                      torch.Generator().manual_seed(0))
+    sampled = sampled_total_variation(
+        grid_cl.reshape(-1, 2), res, mask, 50, torch.Generator().manual_seed(0)
+    )
     assert sampled.item() == pytest.approx(full.item(), rel=1e-12)
 
 
-@pytest.mark.parametrize("name", ["dvgo", "dvgo_paper", "plenoxels", "plenoxels_paper",
-                                  "ours_grid", "ours_grid_paper", "ours_grid15", "ours_grid31"])
+@pytest.mark.parametrize(
+    "name",
+    [
+        "dvgo",
+        "dvgo_paper",
+        "plenoxels",
+        "plenoxels_paper",
+        "ours_grid",
+        "ours_grid_paper",
+        "ours_grid15",
+        "ours_grid31",
+    ],
+)
 def test_configs_instantiate_and_schedules_are_valid(name):
     from pathlib import Path
 
@@ -347,7 +432,7 @@ def test_configs_instantiate_and_schedules_are_valid(name):
 def test_pruned_grid_skips_empty_voxels_without_changing_optical_depth(cls):
     """optical_depth_along skips voxels the mask declares empty; Λ and its inverse must equal
     the unskipped integral (and Simpson), and one structure must serve many queries."""
-    from methods.fields.grid_optical_depth import GridOpticalDepth
+    from nvsbench.methods.fields.grid_optical_depth import GridOpticalDepth
 
     kwargs = dict(upsample_to=[], upsample_at=[])
     f = randomize_(cls(AABB, resolution=9, **kwargs), 6).double()

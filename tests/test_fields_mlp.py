@@ -9,23 +9,23 @@ import numpy as np
 import pytest
 import torch
 
-from methods.encodings.sh import sh_basis
-from methods.fields.fourier import (
+from nvsbench.methods.encodings.sh import sh_basis
+from nvsbench.methods.fields.fourier import (
     SINC_TAYLOR_BELOW,
     FourierSquare,
     half_space_grid,
     integral_cos,
     sinc,
 )
-from methods.fields.nerf import (
+from nvsbench.methods.fields.nerf import (
     DENSITY_ACTIVATIONS,
     TRUNC_EXP_GRAD_CLAMP,
     MLPTrunk,
     NeRF,
     trunc_exp,
 )
-from methods.fields.nerf_sh import NeRFSH
-from methods.rays import Rays
+from nvsbench.methods.fields.nerf_sh import NeRFSH
+from nvsbench.methods.rays import Rays
 
 AABB = [[-1.0, -1.5, -0.5], [1.0, 0.5, 1.5]]  # deliberately not the unit cube
 SMALL = dict(n_layers=3, width=32, skips=(1,), pos_frequencies=4)
@@ -42,8 +42,17 @@ def _points(shape, seed=0, dtype=torch.float32):
 def _fields():
     yield "nerf_relu", NeRF(AABB, **SMALL, dir_frequencies=2, color_width=16)
     for act in DENSITY_ACTIVATIONS:
-        yield f"nerf_{act}", NeRF(AABB, **SMALL, dir_frequencies=2, color_width=16,
-                                  density_activation=act, density_bias=-0.5)
+        yield (
+            f"nerf_{act}",
+            NeRF(
+                AABB,
+                **SMALL,
+                dir_frequencies=2,
+                color_width=16,
+                density_activation=act,
+                density_bias=-0.5,
+            ),
+        )
     yield "nerf_sh", NeRFSH(AABB, **SMALL, sh_degree=2)
     yield "fourier_gauss", FourierSquare(AABB, n_features=8, color_width=16)
     yield "fourier_grid", FourierSquare(AABB, frequencies="grid", grid_max=1, color_width=16)
@@ -84,8 +93,9 @@ def test_trunk_fused_matches_concatenation_reference(skips):
     enc = torch.randn(30, 9, dtype=torch.float64)
     torch.testing.assert_close(trunk(enc), trunk.forward_reference(enc))
     g_fast = torch.autograd.grad(trunk(enc).square().sum(), list(trunk.parameters()))
-    g_ref = torch.autograd.grad(trunk.forward_reference(enc).square().sum(),
-                                list(trunk.parameters()))
+    g_ref = torch.autograd.grad(
+        trunk.forward_reference(enc).square().sum(), list(trunk.parameters())
+    )
     for a, b in zip(g_fast, g_ref, strict=True):
         torch.testing.assert_close(a, b)
     with pytest.raises(ValueError, match="skips"):
@@ -102,10 +112,13 @@ def test_nerf_folded_heads_match_reference():
     sr, cr = ref(x, d)
     torch.testing.assert_close(sf, sr)
     torch.testing.assert_close(cf, cr)
-    loss_f = (sf.sum() + cf.square().sum())
-    loss_r = (sr.sum() + cr.square().sum())
-    for a, b in zip(torch.autograd.grad(loss_f, list(fast.parameters())),
-                    torch.autograd.grad(loss_r, list(ref.parameters())), strict=True):
+    loss_f = sf.sum() + cf.square().sum()
+    loss_r = sr.sum() + cr.square().sum()
+    for a, b in zip(
+        torch.autograd.grad(loss_f, list(fast.parameters())),
+        torch.autograd.grad(loss_r, list(ref.parameters())),
+        strict=True,
+    ):
         torch.testing.assert_close(a, b)
 
 
@@ -128,8 +141,9 @@ def test_density_activations():
     assert torch.autograd.gradcheck(trunc_exp, (xg,))
     big = torch.tensor([TRUNC_EXP_GRAD_CLAMP + 5.0], dtype=torch.float64, requires_grad=True)
     trunc_exp(big).backward()
-    torch.testing.assert_close(big.grad, torch.exp(torch.tensor([TRUNC_EXP_GRAD_CLAMP],
-                                                                dtype=torch.float64)))
+    torch.testing.assert_close(
+        big.grad, torch.exp(torch.tensor([TRUNC_EXP_GRAD_CLAMP], dtype=torch.float64))
+    )
     with pytest.raises(ValueError, match="choices"):
         NeRF(AABB, density_activation="tanh")
 
@@ -154,8 +168,9 @@ def test_nerf_sh_colour_is_sigmoid_of_sh_sum(degree):
         torch.testing.assert_close(rgb2, rgb)  # Y_0^0 is constant
     else:
         # Odd-l terms flip sign under d -> -d, even-l terms do not.
-        parity = torch.tensor([(-1.0) ** math.isqrt(i) for i in range(y.shape[-1])],
-                              dtype=torch.float64)
+        parity = torch.tensor(
+            [(-1.0) ** math.isqrt(i) for i in range(y.shape[-1])], dtype=torch.float64
+        )
         manual2 = torch.sigmoid((k * (y * parity)[:, None, :]).sum(-1))
         torch.testing.assert_close(rgb2, manual2, rtol=1e-12, atol=1e-12)
 
@@ -194,8 +209,9 @@ def test_fourier_optical_depth_matches_numerical_integration(mode):
     with torch.no_grad():
         f.w.mul_(3.0)  # a denser field than at init
     rays = _rays(7, seed=5, axis_aligned=3 if mode == "grid" else 0)
-    t = torch.cat([torch.zeros(7, 1, dtype=torch.float64),
-                   4 * torch.rand(7, 5, dtype=torch.float64)], -1)
+    t = torch.cat(
+        [torch.zeros(7, 1, dtype=torch.float64), 4 * torch.rand(7, 5, dtype=torch.float64)], -1
+    )
     lam = f.optical_depth(rays, t)
     ref = _numerical_optical_depth(f, rays, t)
     assert lam.shape == (7, 6)
@@ -225,8 +241,11 @@ def test_fourier_optical_depth_gradcheck(mode):
     def fn(t, *ps):
         for p, new in zip(params, ps, strict=True):
             p.data = new.detach()
-        saved = [(name, getattr(f, name)) for name in ("w", "v", "u")
-                 if isinstance(getattr(f, name), torch.nn.Parameter)]
+        saved = [
+            (name, getattr(f, name))
+            for name in ("w", "v", "u")
+            if isinstance(getattr(f, name), torch.nn.Parameter)
+        ]
         for (name, _), new in zip(saved, ps, strict=True):
             delattr(f, name)
             setattr(f, name, new)
@@ -242,8 +261,18 @@ def test_fourier_optical_depth_gradcheck(mode):
 
 
 def test_sinc_is_continuous_and_differentiable_at_the_threshold_and_zero():
-    y = torch.tensor([0.0, 1e-8, -1e-4, SINC_TAYLOR_BELOW * (1 - 1e-12),
-                      SINC_TAYLOR_BELOW * (1 + 1e-12), 0.5, -3.0], dtype=torch.float64)
+    y = torch.tensor(
+        [
+            0.0,
+            1e-8,
+            -1e-4,
+            SINC_TAYLOR_BELOW * (1 - 1e-12),
+            SINC_TAYLOR_BELOW * (1 + 1e-12),
+            0.5,
+            -3.0,
+        ],
+        dtype=torch.float64,
+    )
     exact = torch.where(y == 0, torch.ones_like(y), torch.sin(y) / y)
     torch.testing.assert_close(sinc(y), exact, rtol=1e-15, atol=1e-16)
     yg = y.clone().requires_grad_()
@@ -251,14 +280,16 @@ def test_sinc_is_continuous_and_differentiable_at_the_threshold_and_zero():
     # Reference derivative: the quotient rule away from 0; near 0 (where the quotient rule
     # cancels catastrophically) its series -y/3 + y³/30.
     y_ = torch.where(y.abs() < 1e-3, torch.ones_like(y), y)
-    ref = torch.where(y.abs() < 1e-3, -y / 3 + y**3 / 30,
-                      (y_ * torch.cos(y_) - torch.sin(y_)) / y_**2)
+    ref = torch.where(
+        y.abs() < 1e-3, -y / 3 + y**3 / 30, (y_ * torch.cos(y_) - torch.sin(y_)) / y_**2
+    )
     torch.testing.assert_close(g[[0, 1, 2, 5, 6]], ref[[0, 1, 2, 5, 6]], rtol=1e-9, atol=1e-12)
     torch.testing.assert_close(g[3], g[4], rtol=1e-9, atol=0)  # no jump at the switch
     # ∫_0^t cos(b) ds = t cos b at a = 0
     t, b = torch.tensor(2.0, dtype=torch.float64), torch.tensor(0.3, dtype=torch.float64)
-    torch.testing.assert_close(integral_cos(torch.zeros((), dtype=torch.float64), b, t),
-                               t * torch.cos(b))
+    torch.testing.assert_close(
+        integral_cos(torch.zeros((), dtype=torch.float64), b, t), t * torch.cos(b)
+    )
 
 
 def test_fourier_grid_and_errors():
@@ -296,17 +327,25 @@ OVERFIT = {
 
 @pytest.mark.parametrize("name", sorted(OVERFIT))
 def test_overfit_lego_brick(name, lego_brick_32):
-    from bench.data import rays_from_images
-    from bench.train import train_field
-    from methods.integrators.quadrature import Quadrature
+    from nvsbench.bench.data import rays_from_images
+    from nvsbench.bench.train import train_field
+    from nvsbench.methods.integrators.quadrature import Quadrature
 
     make, steps, batch, lr, n_samples, factor = OVERFIT[name]
     tr = lego_brick_32.split("train")
     data = rays_from_images(tr.images, tr.poses, tr.focal, lego_brick_32.aabb)
     torch.manual_seed(0)
     field = make(torch.as_tensor(lego_brick_32.aabb, dtype=torch.float32))
-    res = train_field(field, Quadrature(n_samples), data, steps=steps, batch_rays=batch, lr=lr,
-                      lr_final=lr / 10, seed=0)
+    res = train_field(
+        field,
+        Quadrature(n_samples),
+        data,
+        steps=steps,
+        batch_rays=batch,
+        lr=lr,
+        lr_final=lr / 10,
+        seed=0,
+    )
     first = sum(res.losses[:5]) / 5
     last = sum(res.losses[-10:]) / 10
     assert last * factor < first, f"{name}: loss {first:.4f} -> {last:.4f}, need /{factor}"
@@ -314,8 +353,8 @@ def test_overfit_lego_brick(name, lego_brick_32):
 
 # -- every field with every integrator ---------------------------------------------------------
 INTEGRATOR_CONFIGS = sorted(
-    p.stem for p in (Path(__file__).resolve().parent.parent / "configs" / "integrator").glob(
-        "*.yaml")
+    p.stem
+    for p in (Path(__file__).resolve().parent.parent / "configs" / "integrator").glob("*.yaml")
 )
 
 
@@ -325,8 +364,9 @@ def test_field_renders_and_backpropagates_with_integrator(name, integrator):
     from hydra.utils import instantiate
     from omegaconf import OmegaConf
 
-    cfg = OmegaConf.load(Path(__file__).resolve().parent.parent / "configs" / "integrator"
-                         / f"{integrator}.yaml")
+    cfg = OmegaConf.load(
+        Path(__file__).resolve().parent.parent / "configs" / "integrator" / f"{integrator}.yaml"
+    )
     integ = instantiate(cfg.impl)
     torch.manual_seed(5)
     field = {
@@ -337,7 +377,8 @@ def test_field_renders_and_backpropagates_with_integrator(name, integrator):
     n = 6
     o = torch.tensor([[0.0, -0.5, 4.0]]).repeat(n, 1)
     d = torch.nn.functional.normalize(
-        torch.randn(n, 3) * 0.1 + torch.tensor([0.0, 0.0, -1.0]), dim=-1)
+        torch.randn(n, 3) * 0.1 + torch.tensor([0.0, 0.0, -1.0]), dim=-1
+    )
     near, far = torch.full((n,), 2.5), torch.full((n,), 5.5)
     g = torch.Generator().manual_seed(0)
     out = integ.render(field, Rays(o, d), near, far, train=True, generator=g)
@@ -351,7 +392,7 @@ def test_field_renders_and_backpropagates_with_integrator(name, integrator):
 
 
 def test_fourier_invert_optical_depth_solves_lambda_equals_tau():
-    from methods.fields.fourier import INVERT_TAU_TOL
+    from nvsbench.methods.fields.fourier import INVERT_TAU_TOL
 
     torch.manual_seed(8)
     f = FourierSquare(AABB, n_features=16).double()
@@ -359,15 +400,21 @@ def test_fourier_invert_optical_depth_solves_lambda_equals_tau():
         f.w.mul_(3.0)
     n = 24
     rays = _rays(n, seed=9)
-    rays = Rays(rays.origins, torch.nn.functional.normalize(-rays.origins + 0.3 * rays.directions,
-                                                            dim=-1))
+    rays = Rays(
+        rays.origins, torch.nn.functional.normalize(-rays.origins + 0.3 * rays.directions, dim=-1)
+    )
     near = torch.full((n,), 0.5, dtype=torch.float64)
     far = torch.full((n,), 4.5, dtype=torch.float64)
     lam_near = f.optical_depth(rays, near[:, None]).detach()
     lam_far = (f.optical_depth(rays, far[:, None]).detach() - lam_near)[:, 0]
-    frac = torch.cat([torch.zeros(n, 1, dtype=torch.float64),
-                      torch.rand(n, 10, dtype=torch.float64),
-                      torch.ones(n, 1, dtype=torch.float64)], -1)
+    frac = torch.cat(
+        [
+            torch.zeros(n, 1, dtype=torch.float64),
+            torch.rand(n, 10, dtype=torch.float64),
+            torch.ones(n, 1, dtype=torch.float64),
+        ],
+        -1,
+    )
     tau = -torch.log((1 - frac) + frac * torch.exp(-lam_far)[:, None])
     t = f.invert_optical_depth(rays, tau, near, far)
     assert t.shape == tau.shape and not t.requires_grad
@@ -379,7 +426,7 @@ def test_fourier_invert_optical_depth_solves_lambda_equals_tau():
 
 
 def test_fourier_optical_depth_chunked_no_grad_path_matches(monkeypatch):
-    import methods.fields.fourier as fourier
+    import nvsbench.methods.fields.fourier as fourier
 
     f = FourierSquare(AABB, n_features=6).double()
     rays = _rays(9, seed=10)

@@ -6,27 +6,42 @@ from __future__ import annotations
 import pytest
 import torch
 
-from methods.encodings.sparse_voxels import ray_box_intervals_reference
-from methods.fields.ngp import NGP
-from methods.fields.nsvf import NSVF
-from methods.integrators.quadrature import Quadrature
-from methods.rays import Rays
-from scenes.cameras import ray_aabb
+from nvsbench.methods.encodings.sparse_voxels import ray_box_intervals_reference
+from nvsbench.methods.fields.ngp import NGP
+from nvsbench.methods.fields.nsvf import NSVF
+from nvsbench.methods.integrators.quadrature import Quadrature
+from nvsbench.methods.rays import Rays
+from nvsbench.scenes.cameras import ray_aabb
 
 AABB = [[-1.0, -1.0, -1.0], [1.0, 1.0, 1.0]]
 
 
 def _tiny_ngp(**kw) -> NGP:
-    args = dict(n_levels=4, n_features=2, log2_table_size=12, base_resolution=4,
-                max_resolution=32, hidden=32, occupancy_resolution=8, occupancy_every=1,
-                occupancy_warmup=0.0)
+    args = dict(
+        n_levels=4,
+        n_features=2,
+        log2_table_size=12,
+        base_resolution=4,
+        max_resolution=32,
+        hidden=32,
+        occupancy_resolution=8,
+        occupancy_every=1,
+        occupancy_warmup=0.0,
+    )
     args.update(kw)
     return NGP(AABB, **args)
 
 
 def _tiny_nsvf(**kw) -> NSVF:
-    args = dict(resolution=4, embed_dim=4, feature_frequencies=1, dir_frequencies=1,
-                hidden=16, density_layers=1, color_layers=1)
+    args = dict(
+        resolution=4,
+        embed_dim=4,
+        feature_frequencies=1,
+        dir_frequencies=1,
+        hidden=16,
+        density_layers=1,
+        color_layers=1,
+    )
     args.update(kw)
     return NSVF(AABB, **args)
 
@@ -176,31 +191,50 @@ OVERFIT_FACTOR = 4.0
 
 
 def _overfit(field, ds, steps, lr, batch_rays=256, n_samples=16):
-    from bench.data import rays_from_images
-    from bench.train import train_field
+    from nvsbench.bench.data import rays_from_images
+    from nvsbench.bench.train import train_field
 
     tr = ds.split("train")
     data = rays_from_images(tr.images, tr.poses, tr.focal, ds.aabb)
     torch.manual_seed(0)
-    res = train_field(field, _Clipped(n_samples), data, steps=steps, batch_rays=batch_rays,
-                      lr=lr, seed=0)
+    res = train_field(
+        field, _Clipped(n_samples), data, steps=steps, batch_rays=batch_rays, lr=lr, seed=0
+    )
     first = sum(res.losses[:5]) / 5
     last = sum(res.losses[-10:]) / 10
     return first, last
 
 
 def test_ngp_overfits_lego_brick(lego_brick_32):
-    f = NGP(lego_brick_32.aabb, n_levels=4, n_features=2, log2_table_size=13,
-            base_resolution=4, max_resolution=48, hidden=32, occupancy_resolution=16,
-            occupancy_every=4, occupancy_warmup=0.2)
+    f = NGP(
+        lego_brick_32.aabb,
+        n_levels=4,
+        n_features=2,
+        log2_table_size=13,
+        base_resolution=4,
+        max_resolution=48,
+        hidden=32,
+        occupancy_resolution=16,
+        occupancy_every=4,
+        occupancy_warmup=0.2,
+    )
     first, last = _overfit(f, lego_brick_32, steps=50, lr=1e-2)
     assert last < first / OVERFIT_FACTOR, (first, last)
 
 
 def test_nsvf_overfits_lego_brick(lego_brick_32):
-    f = NSVF(lego_brick_32.aabb, resolution=8, embed_dim=8, feature_frequencies=2,
-             dir_frequencies=2, hidden=32, density_layers=1, prune_at=[0.3, 0.6],
-             subdivide_at=[0.3], embed_lr_scale=10.0)
+    f = NSVF(
+        lego_brick_32.aabb,
+        resolution=8,
+        embed_dim=8,
+        feature_frequencies=2,
+        dir_frequencies=2,
+        hidden=32,
+        density_layers=1,
+        prune_at=[0.3, 0.6],
+        subdivide_at=[0.3],
+        embed_lr_scale=10.0,
+    )
     first, last = _overfit(f, lego_brick_32, steps=50, lr=3e-3)
     assert last < first / OVERFIT_FACTOR, (first, last)
     assert int(f.voxels.resolution[0]) == 16

@@ -3,7 +3,7 @@
 import pytest
 import torch
 
-from methods.encodings.grid import (
+from nvsbench.methods.encodings.grid import (
     DenseGrid,
     inverse_softplus,
     is_nested,
@@ -52,9 +52,12 @@ def test_fast_equals_reference_values_and_grads(channels):
     g = torch.Generator().manual_seed(channels)
     grid = torch.randn(channels, 3, 4, 5, dtype=torch.float64, generator=g)
     # include points on faces, edges and the far corner
-    u = torch.cat([torch.rand(40, 3, dtype=torch.float64, generator=g),
-                   torch.tensor([[1.0, 1.0, 1.0], [0.0, 0.0, 0.0], [1.0, 0.5, 0.0]],
-                                dtype=torch.float64)])
+    u = torch.cat(
+        [
+            torch.rand(40, 3, dtype=torch.float64, generator=g),
+            torch.tensor([[1.0, 1.0, 1.0], [0.0, 0.0, 0.0], [1.0, 0.5, 0.0]], dtype=torch.float64),
+        ]
+    )
     ref = trilinear_reference(grid, u)
     grads = []
     for impl in ("grid_sample", "gather"):
@@ -131,7 +134,7 @@ def test_total_variation_hand_computed():
 
 
 def test_gather_interpolate_gradcheck():
-    from methods.encodings.grid import corner_indices_weights, gather_interpolate
+    from nvsbench.methods.encodings.grid import corner_indices_weights, gather_interpolate
 
     g = torch.Generator().manual_seed(4)
     flat = torch.randn(3 * 4 * 3, 2, dtype=torch.float64, generator=g, requires_grad=True)
@@ -145,7 +148,7 @@ def test_gather_interpolate_gradcheck():
 
 
 def test_vertex_mask_occupied_matches_lookup_and_upsample():
-    from methods.encodings.grid import VertexMask
+    from nvsbench.methods.encodings.grid import VertexMask
 
     m = VertexMask((5, 4, 6))
     g = torch.Generator().manual_seed(5)
@@ -163,7 +166,7 @@ def test_vertex_mask_occupied_matches_lookup_and_upsample():
 
 
 def test_vertex_mask_state_dict_roundtrip_refreshes_caches():
-    from methods.encodings.grid import VertexMask
+    from nvsbench.methods.encodings.grid import VertexMask
 
     a = VertexMask(4)
     vm = torch.zeros(4, 4, 4, dtype=torch.bool)

@@ -3,15 +3,15 @@
 import pytest
 import torch
 
-from methods.fields.grid_optical_depth import (
+from nvsbench.methods.fields.grid_optical_depth import (
     grid_optical_depth,
     grid_sigma,
     invert_grid_optical_depth,
     simpson_optical_depth,
     voxel_crossings,
 )
-from methods.rays import Rays
-from scenes.cameras import ray_aabb
+from nvsbench.methods.rays import Rays
+from nvsbench.scenes.cameras import ray_aabb
 
 AABB = torch.tensor([[-1.0, -0.8, -1.2], [1.0, 1.1, 0.9]], dtype=torch.float64)
 
@@ -38,8 +38,10 @@ def test_exact_matches_simpson(res):
     assert hit.all()
     # queries before, inside and after the box
     frac = torch.tensor([0.0, 0.3, 0.77, 1.0], dtype=torch.float64)
-    t = torch.cat([0.5 * near[:, None], near[:, None] + (far - near)[:, None] * frac,
-                   far[:, None] + 0.5], dim=1)
+    t = torch.cat(
+        [0.5 * near[:, None], near[:, None] + (far - near)[:, None] * frac, far[:, None] + 0.5],
+        dim=1,
+    )
     exact = grid_optical_depth(v, AABB, rays, t)
     ref = simpson_optical_depth(v, AABB, rays, t, n_points=20001)
     assert torch.allclose(exact, ref, rtol=1e-6, atol=1e-9), (exact - ref).abs().max()

@@ -6,7 +6,7 @@ import math
 
 import torch
 
-from methods.encodings.hashgrid import (
+from nvsbench.methods.encodings.hashgrid import (
     HASH_PRIMES,
     INIT_SCALE,
     HashGrid,
@@ -28,7 +28,7 @@ def _rows_of_vertices(grid: HashGrid, level: int, verts: torch.Tensor) -> torch.
     corner 7 of the last cell)."""
     res = grid.resolutions[level]
     cell = verts.clamp(max=res - 1)
-    corner = (verts - cell)  # 0 or 1 per axis
+    corner = verts - cell  # 0 or 1 per axis
     corner_id = corner[:, 0] + 2 * corner[:, 1] + 4 * corner[:, 2]
     x = (cell.double() + 0.5) / res
     rows, _ = grid.corner_indices(x)
@@ -44,8 +44,9 @@ def test_resolutions_follow_the_paper():
 
 
 def test_indices_in_range_and_dense_levels_bijective():
-    grid = HashGrid(n_levels=6, n_features=2, log2_table_size=12, base_resolution=4,
-                    max_resolution=64).double()
+    grid = HashGrid(
+        n_levels=6, n_features=2, log2_table_size=12, base_resolution=4, max_resolution=64
+    ).double()
     table = 1 << 12
     dense = [level for level, r in enumerate(grid.resolutions) if (r + 1) ** 3 <= table]
     hashed = [level for level in range(6) if level not in dense]
@@ -84,8 +85,9 @@ def test_spatial_hash_matches_uint32_arithmetic():
 
 def test_encoding_matches_slow_reference():
     torch.manual_seed(0)
-    grid = HashGrid(n_levels=5, n_features=3, log2_table_size=10, base_resolution=3,
-                    max_resolution=40).double()
+    grid = HashGrid(
+        n_levels=5, n_features=3, log2_table_size=10, base_resolution=3, max_resolution=40
+    ).double()
     with torch.no_grad():
         grid.table.normal_()
     x = torch.rand(60, 3, dtype=torch.float64)
@@ -98,8 +100,9 @@ def test_encoding_matches_slow_reference():
 def test_per_level_trilinear_is_exact_on_linear_tables():
     """A dense level whose table holds a linear function of the vertex positions interpolates
     it exactly."""
-    grid = HashGrid(n_levels=1, n_features=1, log2_table_size=12, base_resolution=8,
-                    max_resolution=8).double()
+    grid = HashGrid(
+        n_levels=1, n_features=1, log2_table_size=12, base_resolution=8, max_resolution=8
+    ).double()
     verts = _all_vertices(8).double() / 8
     a = torch.tensor([0.3, -1.2, 2.0], dtype=torch.float64)
     with torch.no_grad():
@@ -110,8 +113,9 @@ def test_per_level_trilinear_is_exact_on_linear_tables():
 
 
 def test_init_range_and_gradients_reach_the_table():
-    grid = HashGrid(n_levels=4, n_features=2, log2_table_size=10, base_resolution=4,
-                    max_resolution=32)
+    grid = HashGrid(
+        n_levels=4, n_features=2, log2_table_size=10, base_resolution=4, max_resolution=32
+    )
     assert float(grid.table.detach().abs().max()) <= INIT_SCALE
     x = torch.rand(300, 3)
     grid(x).pow(2).sum().backward()
@@ -125,8 +129,9 @@ def test_init_range_and_gradients_reach_the_table():
 
 def test_gradient_matches_reference_in_float64():
     torch.manual_seed(1)
-    grid = HashGrid(n_levels=3, n_features=2, log2_table_size=8, base_resolution=3,
-                    max_resolution=20).double()
+    grid = HashGrid(
+        n_levels=3, n_features=2, log2_table_size=8, base_resolution=3, max_resolution=20
+    ).double()
     with torch.no_grad():
         grid.table.normal_()
     x = torch.rand(7, 3, dtype=torch.float64)
@@ -141,8 +146,9 @@ def test_gradient_matches_reference_in_float64():
 
 
 def test_bad_input_shape_fails_loudly():
-    grid = HashGrid(n_levels=2, n_features=2, log2_table_size=8, base_resolution=2,
-                    max_resolution=4)
+    grid = HashGrid(
+        n_levels=2, n_features=2, log2_table_size=8, base_resolution=2, max_resolution=4
+    )
     try:
         grid(torch.rand(5, 2))
     except ValueError as e:

@@ -6,11 +6,15 @@ import pytest
 import torch
 from torch import nn
 
-from methods.fields.base import Field
-from methods.integrators.hierarchical import Hierarchical
-from methods.integrators.opacity_inversion import OursHierarchical, OursTrapezoid, OursUnbiased
-from methods.integrators.quadrature import Quadrature
-from methods.rays import Rays
+from nvsbench.methods.fields.base import Field
+from nvsbench.methods.integrators.hierarchical import Hierarchical
+from nvsbench.methods.integrators.opacity_inversion import (
+    OursHierarchical,
+    OursTrapezoid,
+    OursUnbiased,
+)
+from nvsbench.methods.integrators.quadrature import Quadrature
+from nvsbench.methods.rays import Rays
 
 
 class Blob(Field):
@@ -28,10 +32,17 @@ class Blob(Field):
         return self.density(x), self.colour.expand(*x.shape[:-1], 3)
 
 
-@pytest.mark.parametrize("integrator", [
-    Quadrature(16), Hierarchical(n_coarse=8, n_fine=8), OursTrapezoid(8, n_density=16),
-    OursUnbiased(8, n_density=16), OursHierarchical(8, n_density=16),
-], ids=lambda i: i.name)
+@pytest.mark.parametrize(
+    "integrator",
+    [
+        Quadrature(16),
+        Hierarchical(n_coarse=8, n_fine=8),
+        OursTrapezoid(8, n_density=16),
+        OursUnbiased(8, n_density=16),
+        OursHierarchical(8, n_density=16),
+    ],
+    ids=lambda i: i.name,
+)
 @pytest.mark.parametrize("train", [True, False])
 def test_empty_intervals_give_zero_and_finite_gradients(integrator, train):
     field = Blob()
@@ -39,8 +50,9 @@ def test_empty_intervals_give_zero_and_finite_gradients(integrator, train):
     d = torch.tensor([[0.0, 0.0, -1.0]]).repeat(4, 1)
     near = torch.tensor([2.0, 2.5, 2.0, 3.0])
     far = torch.tensor([4.0, 2.5, 4.0, 3.0])  # rays 1 and 3 are empty
-    out = integrator.render(field, Rays(o, d), near, far, train=train,
-                            generator=torch.Generator().manual_seed(0))
+    out = integrator.render(
+        field, Rays(o, d), near, far, train=train, generator=torch.Generator().manual_seed(0)
+    )
     assert torch.isfinite(out.rgb).all() and torch.isfinite(out.opacity).all()
     assert torch.isfinite(out.depth).all()
     assert out.rgb[[1, 3]].abs().max() == 0 and out.opacity[[1, 3]].abs().max() == 0

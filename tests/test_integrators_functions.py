@@ -8,11 +8,11 @@ import math
 import pytest
 import torch
 
-from methods.fields.volume1d import Volume1DField
-from methods.integrators.compositing import render_weights
-from methods.integrators.estimators import stratified_in_y, trapezoid_in_y
-from methods.integrators.hierarchical import midpoint_intervals
-from methods.integrators.inversion import (
+from nvsbench.methods.fields.volume1d import Volume1DField
+from nvsbench.methods.integrators.compositing import render_weights
+from nvsbench.methods.integrators.estimators import stratified_in_y, trapezoid_in_y
+from nvsbench.methods.integrators.hierarchical import midpoint_intervals
+from nvsbench.methods.integrators.inversion import (
     SIGMA_FLOOR,
     attach_ift_gradient,
     invert_bisection,
@@ -21,8 +21,8 @@ from methods.integrators.inversion import (
     spline_density,
     spline_optical_depth,
 )
-from methods.integrators.sampling import sample_pdf
-from scenes.volumes1d import PROFILES, opacity_1d
+from nvsbench.methods.integrators.sampling import sample_pdf
+from nvsbench.scenes.volumes1d import PROFILES, opacity_1d
 
 F64 = torch.float64
 
@@ -54,8 +54,9 @@ def test_sample_pdf_deterministic_in_bins_and_proportional():
     # Ray 1 (no weight): uniform pdf over its bins.
     assert bool((a[1] >= 0).all() and (a[1] <= 4).all())
     g = torch.Generator().manual_seed(0)
-    many = sample_pdf(edges[:1].expand(2000, -1), w[:1].expand(2000, -1), 4, jitter=True,
-                      generator=g)
+    many = sample_pdf(
+        edges[:1].expand(2000, -1), w[:1].expand(2000, -1), 4, jitter=True, generator=g
+    )
     frac_first = (many < 1).double().mean().item()
     assert abs(frac_first - 0.25) < 0.01  # stratified: only the boundary stratum is random
     inside = many[(many >= 2)]
@@ -108,8 +109,9 @@ def test_spline_inversion_round_trip_and_matches_bisection():
     tau = levels_to_tau(frac, lam_far)
     t = invert_spline(kt, ks, tau)
     torch.testing.assert_close(spline_optical_depth(kt, ks, t), tau, atol=1e-12, rtol=0)
-    t_b, _ = invert_bisection(lambda s: spline_optical_depth(kt, ks, s), tau, kt[:, 0],
-                              kt[:, -1], tol=1e-12)
+    t_b, _ = invert_bisection(
+        lambda s: spline_optical_depth(kt, ks, s), tau, kt[:, 0], kt[:, -1], tol=1e-12
+    )
     # Both solve Λ(t) = τ; where σ ~ 0 at the root (Λ ∝ s²) t is ill-conditioned (Λ rounding
     # 1e-16 moves t by ~1e-8), so positions are compared at 1e-6.
     torch.testing.assert_close(spline_optical_depth(kt, ks, t_b), tau, atol=1e-12, rtol=0)
@@ -135,8 +137,9 @@ def test_y_estimators_on_polynomials():
     assert abs(got[0, 1].item() - 8.0) < 0.3
     edges = torch.linspace(0, 2, 5, dtype=F64)[None]
     mids = 0.5 * (edges[:, 1:] + edges[:, :-1])
-    torch.testing.assert_close(stratified_in_y(edges, mids[..., None])[0, 0],
-                               torch.tensor(2.0, dtype=F64))
+    torch.testing.assert_close(
+        stratified_in_y(edges, mids[..., None])[0, 0], torch.tensor(2.0, dtype=F64)
+    )
     with pytest.raises(ValueError, match="stratified_in_y"):
         stratified_in_y(edges, mids[:, :3, None])
 
@@ -145,8 +148,9 @@ def _spline_inverse_with_ift(knots_sigma, kt, frac):
     lam_far = spline_optical_depth(kt, knots_sigma, kt[:, -1:])[:, 0]
     tau = levels_to_tau(frac, lam_far)
     t0 = invert_spline(kt, knots_sigma, tau)
-    return attach_ift_gradient(t0, spline_optical_depth(kt, knots_sigma, t0), tau,
-                               spline_density(kt, knots_sigma, t0))
+    return attach_ift_gradient(
+        t0, spline_optical_depth(kt, knots_sigma, t0), tau, spline_density(kt, knots_sigma, t0)
+    )
 
 
 def test_ift_gradient_gradcheck():
@@ -154,15 +158,16 @@ def test_ift_gradient_gradcheck():
     kt = torch.linspace(0.0, 2.0, 7, dtype=F64)[None].repeat(2, 1)
     ks = (torch.rand(2, 7, dtype=F64, generator=g) + 0.5).requires_grad_(True)
     frac = torch.rand(2, 9, dtype=F64, generator=g) * 0.98 + 0.01
-    assert torch.autograd.gradcheck(lambda s: _spline_inverse_with_ift(s, kt, frac), (ks,),
-                                    eps=1e-6, atol=1e-7)
+    assert torch.autograd.gradcheck(
+        lambda s: _spline_inverse_with_ift(s, kt, frac), (ks,), eps=1e-6, atol=1e-7
+    )
     # The same gradient through the exact field's optical depth (closed-form inverse, bisection).
     field = Volume1DField(profile="fog")
     rays, near, far = field.canonical_rays(1)
     frac1 = frac[:1]
 
     def through_field(sigma):
-        lam = lambda t: (_lam1d(field.t_knots, sigma, t))  # noqa: E731
+        lam = lambda t: _lam1d(field.t_knots, sigma, t)  # noqa: E731
         lam_far = lam(far[:, None])[:, 0]
         tau = levels_to_tau(frac1, lam_far)
         t0, _ = invert_bisection(lam, tau, near, far, tol=1e-13)
@@ -181,7 +186,7 @@ def test_ift_gradient_gradcheck():
 
 
 def _lam1d(t_knots, sigma, t):
-    from scenes.volumes1d import optical_depth_1d
+    from nvsbench.scenes.volumes1d import optical_depth_1d
 
     return optical_depth_1d(t_knots, sigma, t)
 
@@ -198,8 +203,12 @@ def test_ift_gradient_finite_where_density_vanishes():
     assert abs(t[0, 0].item() - 1.0) < 1e-12  # level 0 → where density starts
     # Hand check of the bound: Λ - τ changes at most by O(1) per unit knot change here.
     assert g.abs().max().item() <= 10.0 / SIGMA_FLOOR
-    t_zero = attach_ift_gradient(torch.ones(1, 1, dtype=F64), ks.sum() * torch.ones(1, 1),
-                                 torch.zeros(1, 1, dtype=F64), torch.zeros(1, 1, dtype=F64))
+    t_zero = attach_ift_gradient(
+        torch.ones(1, 1, dtype=F64),
+        ks.sum() * torch.ones(1, 1),
+        torch.zeros(1, 1, dtype=F64),
+        torch.zeros(1, 1, dtype=F64),
+    )
     (g0,) = torch.autograd.grad(t_zero.sum(), ks)
     assert torch.equal(g0, torch.zeros_like(g0))
 
@@ -210,10 +219,12 @@ def test_bisection_float32_fewer_iterations_same_accuracy_as_dtype_allows():
     lam_far = spline_optical_depth(kt32, ks32, kt32[:, -1:])[:, 0]
     frac = torch.rand(8, 100, generator=torch.Generator().manual_seed(6))
     tau = levels_to_tau(frac, lam_far)
-    t32, calls32 = invert_bisection(lambda s: spline_optical_depth(kt32, ks32, s), tau,
-                                    kt32[:, 0], kt32[:, -1])
-    _, calls64 = invert_bisection(lambda s: spline_optical_depth(kt, ks, s), tau.double(),
-                                  kt[:, 0], kt[:, -1])
+    t32, calls32 = invert_bisection(
+        lambda s: spline_optical_depth(kt32, ks32, s), tau, kt32[:, 0], kt32[:, -1]
+    )
+    _, calls64 = invert_bisection(
+        lambda s: spline_optical_depth(kt, ks, s), tau.double(), kt[:, 0], kt[:, -1]
+    )
     assert calls32 < calls64
     y = -torch.expm1(-spline_optical_depth(kt, ks, t32.double()))
     y_target = frac.double() * (-torch.expm1(-lam_far.double()))[:, None]
@@ -223,15 +234,22 @@ def test_bisection_float32_fewer_iterations_same_accuracy_as_dtype_allows():
 def test_docstring_examples():
     import doctest
 
-    import methods.integrators.compositing as compositing
-    import methods.integrators.estimators as estimators
-    import methods.integrators.hierarchical as hierarchical
-    import methods.integrators.inversion as inversion
-    import methods.integrators.opacity_inversion as opacity_inversion
-    import methods.integrators.sampling as sampling
-    import scenes.volumes1d as volumes1d
+    import nvsbench.methods.integrators.compositing as compositing
+    import nvsbench.methods.integrators.estimators as estimators
+    import nvsbench.methods.integrators.hierarchical as hierarchical
+    import nvsbench.methods.integrators.inversion as inversion
+    import nvsbench.methods.integrators.opacity_inversion as opacity_inversion
+    import nvsbench.methods.integrators.sampling as sampling
+    import nvsbench.scenes.volumes1d as volumes1d
 
-    for module in (compositing, estimators, hierarchical, inversion, opacity_inversion,
-                   sampling, volumes1d):
+    for module in (
+        compositing,
+        estimators,
+        hierarchical,
+        inversion,
+        opacity_inversion,
+        sampling,
+        volumes1d,
+    ):
         result = doctest.testmod(module, optionflags=doctest.NORMALIZE_WHITESPACE)
         assert result.failed == 0, module.__name__

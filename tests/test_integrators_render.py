@@ -11,24 +11,34 @@ from hydra.utils import instantiate
 from omegaconf import OmegaConf
 from torch import nn
 
-from methods.fields.base import Field
-from methods.fields.volume1d import Volume1DField
-from methods.integrators.base import Integrator, RenderOut
-from methods.integrators.compositing import accumulate, render_weights
-from methods.integrators.hierarchical import Hierarchical, midpoint_intervals
-from methods.integrators.opacity_inversion import OursHierarchical, OursTrapezoid, OursUnbiased
-from methods.integrators.quadrature import Quadrature
-from methods.integrators.query import query_field
-from methods.rays import Rays
-from scenes.volumes1d import Profile1D
+from nvsbench.methods.fields.base import Field
+from nvsbench.methods.fields.volume1d import Volume1DField
+from nvsbench.methods.integrators.base import Integrator, RenderOut
+from nvsbench.methods.integrators.compositing import accumulate, render_weights
+from nvsbench.methods.integrators.hierarchical import Hierarchical, midpoint_intervals
+from nvsbench.methods.integrators.opacity_inversion import (
+    OursHierarchical,
+    OursTrapezoid,
+    OursUnbiased,
+)
+from nvsbench.methods.integrators.quadrature import Quadrature
+from nvsbench.methods.integrators.query import query_field
+from nvsbench.methods.rays import Rays
+from nvsbench.scenes.volumes1d import Profile1D
 
 F64 = torch.float64
 CONFIGS = Path(__file__).resolve().parents[1] / "configs" / "integrator"
 
 
 def all_integrators(n: int) -> list[Integrator]:
-    return [Quadrature(n), Hierarchical(n_color=n), OursTrapezoid(n), OursUnbiased(n),
-            OursHierarchical(n, n_density=64), OursUnbiased(n, n_density=64, use_exact=False)]
+    return [
+        Quadrature(n),
+        Hierarchical(n_color=n),
+        OursTrapezoid(n),
+        OursUnbiased(n),
+        OursHierarchical(n, n_density=64),
+        OursUnbiased(n, n_density=64, use_exact=False),
+    ]
 
 
 def test_constant_fog_every_estimator_gives_beer_lambert():
@@ -39,10 +49,12 @@ def test_constant_fog_every_estimator_gives_beer_lambert():
     exact = torch.tensor(colour, dtype=F64) * (1.0 - math.exp(-sigma * length))
     for integ in all_integrators(16):
         for train in (False, True):
-            out = integ.render(field, rays, near, far, train=train,
-                               generator=torch.Generator().manual_seed(0))
-            torch.testing.assert_close(out.rgb[0], exact, atol=1e-12, rtol=0,
-                                       msg=f"{integ.name} train={train}")
+            out = integ.render(
+                field, rays, near, far, train=train, generator=torch.Generator().manual_seed(0)
+            )
+            torch.testing.assert_close(
+                out.rgb[0], exact, atol=1e-12, rtol=0, msg=f"{integ.name} train={train}"
+            )
 
 
 def test_fog_errors_shrink_with_n():
@@ -61,8 +73,9 @@ def test_ours_unbiased_is_unbiased(name):
     n_rays = 4000  # independent draws: each ray has its own jitter
     rays, near, far = field.canonical_rays(n_rays)
     with torch.no_grad():
-        out = OursUnbiased(4).render(field, rays, near, far, train=True,
-                                     generator=torch.Generator().manual_seed(0))
+        out = OursUnbiased(4).render(
+            field, rays, near, far, train=True, generator=torch.Generator().manual_seed(0)
+        )
         exact = field.exact()[0]
     mean, se = out.rgb.mean(0), out.rgb.std(0) / math.sqrt(n_rays)
     assert bool((se > 0).all())
@@ -75,9 +88,17 @@ def test_ours_unbiased_is_unbiased(name):
 
 
 GRAD_PROFILE = Profile1D(
-    "positive", (2.0, 2.7, 3.2, 3.9, 4.6, 6.0), (0.3, 2.0, 5.0, 1.0, 2.5, 0.5),
-    ((0.9, 0.2, 0.1), (0.7, 0.4, 0.3), (0.3, 0.8, 0.5), (0.1, 0.5, 0.9), (0.5, 0.5, 0.2),
-     (0.2, 0.1, 0.7)),
+    "positive",
+    (2.0, 2.7, 3.2, 3.9, 4.6, 6.0),
+    (0.3, 2.0, 5.0, 1.0, 2.5, 0.5),
+    (
+        (0.9, 0.2, 0.1),
+        (0.7, 0.4, 0.3),
+        (0.3, 0.8, 0.5),
+        (0.1, 0.5, 0.9),
+        (0.5, 0.5, 0.2),
+        (0.2, 0.1, 0.7),
+    ),
 )
 
 
@@ -90,8 +111,14 @@ class _Render(nn.Module):
 
     def forward(self):
         rays, near, far = self.field.canonical_rays(1)
-        out = self.integ.render(self.field, rays, near, far, train=self.train_mode,
-                                generator=torch.Generator().manual_seed(self.seed))
+        out = self.integ.render(
+            self.field,
+            rays,
+            near,
+            far,
+            train=self.train_mode,
+            generator=torch.Generator().manual_seed(self.seed),
+        )
         return torch.cat([out.rgb[0], out.opacity, out.depth])
 
 
@@ -107,11 +134,19 @@ def _gradcheck(integ, *, wrt=("sigma", "rgb"), train=False, closed_form_inverse=
     return torch.autograd.gradcheck(f, inputs, eps=1e-6, atol=1e-6, rtol=1e-4)
 
 
-@pytest.mark.parametrize("integ", [Quadrature(12), OursTrapezoid(9), OursUnbiased(7),
-                                   OursHierarchical(8, n_density=20),
-                                   OursUnbiased(7, n_density=24, use_exact=False)],
-                         ids=lambda i: i.name + ("_spline" if i.use_exact is False else "")
-                         if hasattr(i, "use_exact") else i.name)
+@pytest.mark.parametrize(
+    "integ",
+    [
+        Quadrature(12),
+        OursTrapezoid(9),
+        OursUnbiased(7),
+        OursHierarchical(8, n_density=20),
+        OursUnbiased(7, n_density=24, use_exact=False),
+    ],
+    ids=lambda i: (
+        i.name + ("_spline" if i.use_exact is False else "") if hasattr(i, "use_exact") else i.name
+    ),
+)
 @pytest.mark.parametrize("train", [False, True])
 def test_estimator_gradcheck_density_and_colour(integ, train):
     assert _gradcheck(integ, train=train)
@@ -121,7 +156,7 @@ def test_estimator_gradcheck_density_and_colour(integ, train):
 def test_refined_spline_gradcheck_with_its_knot_positions_frozen(train, monkeypatch):
     """Refined knot positions are detached (like NeRF's fine samples): the gradient is exactly
     that of the estimator with those positions held fixed, and gradcheck holds for it."""
-    import methods.integrators.opacity_inversion as oi
+    import nvsbench.methods.integrators.opacity_inversion as oi
 
     integ = OursTrapezoid(9, n_density=10, n_refine=8, use_exact=False)
     field = Volume1DField(profile=GRAD_PROFILE)
@@ -158,8 +193,9 @@ def test_hierarchical_gradients():
     # compositing at the (frozen) samples it used.
     field = Volume1DField(profile=GRAD_PROFILE)
     rays, near, far = field.canonical_rays(1)
-    out = Hierarchical(5, 7).render(field, rays, near, far, train=True,
-                                    generator=torch.Generator().manual_seed(1))
+    out = Hierarchical(5, 7).render(
+        field, rays, near, far, train=True, generator=torch.Generator().manual_seed(1)
+    )
     (g,) = torch.autograd.grad(out.rgb.sum(), field.sigma)
     t = out.extras["t"].detach()
     s = query_field(field, rays, t)
@@ -249,8 +285,9 @@ def test_generic_3d_field_shapes_counts_and_accuracy(cls, n):
     }
     exact = hasattr(field, "optical_depth")
     for name, (integ, dens, col) in cases.items():
-        out = integ.render(field, rays, near, far, train=True,
-                           generator=torch.Generator().manual_seed(0))
+        out = integ.render(
+            field, rays, near, far, train=True, generator=torch.Generator().manual_seed(0)
+        )
         assert isinstance(out, RenderOut)
         assert out.rgb.shape == (n_rays, 3) and out.opacity.shape == (n_rays,)
         assert out.depth.shape == (n_rays,) and out.n_rays == n_rays
@@ -274,8 +311,9 @@ def test_empty_rays_cost_nothing_and_stay_finite():
     n_rays, miss = 8, 3
     rays, near, far = _rays(n_rays, miss=miss)
     for integ in (OursTrapezoid(8), OursUnbiased(8)):
-        out = integ.render(field, rays, near, far, train=True,
-                           generator=torch.Generator().manual_seed(0))
+        out = integ.render(
+            field, rays, near, far, train=True, generator=torch.Generator().manual_seed(0)
+        )
         assert torch.equal(out.rgb[:miss], torch.zeros(miss, 3))
         assert torch.equal(out.opacity[:miss], torch.zeros(miss))
         assert out.color_evals <= (n_rays - miss) * 8
@@ -305,7 +343,7 @@ def test_integrator_configs_instantiate_and_render(path):
 
 
 def test_spline_knots_are_stratified_in_their_cells_and_fixed_at_test_time():
-    from methods.integrators.opacity_inversion import spline_knots
+    from nvsbench.methods.integrators.opacity_inversion import spline_knots
 
     near, far, k = torch.full((4000,), 2.0, dtype=F64), torch.full((4000,), 6.0, dtype=F64), 5
     even = spline_knots(near, far, k)
@@ -337,8 +375,8 @@ def test_knot_jitter_changes_training_renders_only():
 
 
 def test_refined_knots_sit_at_opacity_strata_of_the_first_spline():
-    from methods.integrators.inversion import spline_optical_depth
-    from methods.integrators.opacity_inversion import refine_knots, spline_knots
+    from nvsbench.methods.integrators.inversion import spline_optical_depth
+    from nvsbench.methods.integrators.opacity_inversion import refine_knots, spline_knots
 
     near, far = torch.tensor([0.0, 0.0], dtype=F64), torch.tensor([4.0, 4.0], dtype=F64)
     kt = spline_knots(near, far, 5)
@@ -360,8 +398,7 @@ def test_refined_spline_counts_and_is_closer_to_the_exact_colour():
     n_rays = 16
     rays, near, far = _rays(n_rays, miss=4)
     with torch.no_grad():
-        out = OursTrapezoid(16, n_density=8, n_refine=8).render(field, rays, near, far,
-                                                               train=False)
+        out = OursTrapezoid(16, n_density=8, n_refine=8).render(field, rays, near, far, train=False)
     active = int((out.opacity > 0).sum())  # rays with no opacity get no colour evaluation
     assert 0 < active < n_rays
     assert out.density_evals == n_rays * (8 + 8) + active * 16
@@ -372,6 +409,7 @@ def test_refined_spline_counts_and_is_closer_to_the_exact_colour():
     for k, m in [(16, 16), (32, 0)]:
         with torch.no_grad():
             o = OursTrapezoid(16, n_density=k, n_refine=m, use_exact=False).render(
-                glass, rays, near, far, train=False)
+                glass, rays, near, far, train=False
+            )
         errors[k, m] = (o.rgb[0] - exact).abs().max().item()
     assert errors[16, 16] < errors[32, 0] / 2, errors

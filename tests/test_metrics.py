@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from bench.data import composite_background
-from bench.metrics import (
+from nvsbench.bench.data import composite_background
+from nvsbench.bench.metrics import (
     PROTOCOL,
     gaussian_window,
     image_metrics,

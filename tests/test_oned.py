@@ -10,11 +10,26 @@ from pathlib import Path
 import numpy as np
 from omegaconf import OmegaConf
 
-from bench.oned import CONFIG_DIR, headline, run_study, write_report
+from nvsbench.bench.oned import CONFIG_DIR, headline, run_study, write_report
 
-COLUMNS = {"scene", "estimator", "n", "mode", "seed", "exact_r", "exact_g", "exact_b",
-           "estimate_r", "estimate_g", "estimate_b", "abs_error", "grad_error", "grad_error_rgb",
-           "density_evals", "color_evals"}
+COLUMNS = {
+    "scene",
+    "estimator",
+    "n",
+    "mode",
+    "seed",
+    "exact_r",
+    "exact_g",
+    "exact_b",
+    "estimate_r",
+    "estimate_g",
+    "estimate_b",
+    "abs_error",
+    "grad_error",
+    "grad_error_rgb",
+    "density_evals",
+    "color_evals",
+}
 
 
 def small_cfg(tmp_path):
@@ -62,10 +77,26 @@ def test_cli_writes_only_into_out(tmp_path):
     root = str(Path(__file__).resolve().parents[1])
     env["PYTHONPATH"] = root + os.pathsep + env.get("PYTHONPATH", "")
     code = "from bench.oned import main; main()"
-    r = subprocess.run([sys.executable, "-c", code, f"out={out}", "n_values=[4]", "seeds=2",
-                        "table_n=[4]", "figure_n=4", "scenes=[wall]"],
-                       cwd=work, env=env, capture_output=True, text=True, timeout=120)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            code,
+            f"out={out}",
+            "n_values=[4]",
+            "seeds=2",
+            "table_n=[4]",
+            "figure_n=4",
+            "scenes=[wall]",
+        ],
+        cwd=work,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert r.returncode == 0, r.stderr[-2000:]
     assert list(work.iterdir()) == []
-    assert {"oned.csv", "oned.md", "oned_error.png", "oned_grad_error.png",
-            "oned_p_of_t.png"} <= {p.name for p in out.iterdir()}
+    assert {"oned.csv", "oned.md", "oned_error.png", "oned_grad_error.png", "oned_p_of_t.png"} <= {
+        p.name for p in out.iterdir()
+    }

@@ -4,23 +4,40 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from bench import report
-from bench.results import SCHEMA_VERSION, config_hash, write_json_atomic
+from nvsbench.bench import report
+from nvsbench.bench.results import SCHEMA_VERSION, config_hash, write_json_atomic
 
 
-def make_record(root: Path, field: str, integrator: str, psnr: float | None, n_color: int = 16,
-                error: str = "", seed: int = 0) -> None:
-    config = {"field": {"name": field}, "integrator": {"name": integrator, "n_color": n_color},
-              "seed": seed}
+def make_record(
+    root: Path,
+    field: str,
+    integrator: str,
+    psnr: float | None,
+    n_color: int = 16,
+    error: str = "",
+    seed: int = 0,
+) -> None:
+    config = {
+        "field": {"name": field},
+        "integrator": {"name": integrator, "n_color": n_color},
+        "seed": seed,
+    }
     rec = {
         "schema_version": SCHEMA_VERSION,
         "cell": f"{field}-{integrator}-{n_color}" + (f"-s{seed}" if seed else ""),
-        "scene": "toy", "field": field, "integrator": integrator, "budget": "smoke", "seed": seed,
-        "config": config, "config_hash": config_hash(config),
+        "scene": "toy",
+        "field": field,
+        "integrator": integrator,
+        "budget": "smoke",
+        "seed": seed,
+        "config": config,
+        "config_hash": config_hash(config),
         "status": "ok" if psnr is not None else "failed",
         "timing": {"train_s": 1.0, "render_s_per_image": 0.01},
-        "git": {"commit": "0" * 40, "dirty": False}, "machine": {"device": "cpu"},
-        "protocol": {"name": "nvsbench-white-uint8-v1"}, "versions": {"torch": "x"},
+        "git": {"commit": "0" * 40, "dirty": False},
+        "machine": {"device": "cpu"},
+        "protocol": {"name": "nvsbench-white-uint8-v1"},
+        "versions": {"torch": "x"},
     }
     if psnr is not None:
         rec["metrics"] = {"psnr": psnr, "ssim": 0.9}
@@ -88,6 +105,7 @@ def test_several_seeds_get_a_seed_column_and_a_mean_table(tmp_path):
     assert "| seed |" in text.replace("  ", " ").replace("  ", " ")
     assert "Mean over seeds" in text
     # quadrature: mean 21.33, sample std 1.53; ours_trapezoid ran one seed (std undefined)
-    row = next(line for line in text.splitlines()
-               if line.startswith("| nerf") and "|       3 |" in line)
+    row = next(
+        line for line in text.splitlines() if line.startswith("| nerf") and "|       3 |" in line
+    )
     assert "21.33" in row and "1.53" in row

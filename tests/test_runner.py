@@ -10,13 +10,18 @@ from pathlib import Path
 
 import pytest
 
-from bench.evaluate import recompute_metrics
-from bench.results import InvalidRecord, find_records, read_record
+from nvsbench.bench.evaluate import recompute_metrics
+from nvsbench.bench.results import InvalidRecord, find_records, read_record
 
 # A tiny scene and cheap cells: these tests check the runner, not quality.
 TINY = [
-    "scene=lego_brick", "scene.resolution=16", "scene.n_train=6", "scene.n_val=1",
-    "scene.n_test=2", "budget=smoke", "budget.steps=15",
+    "scene=lego_brick",
+    "scene.resolution=16",
+    "scene.n_train=6",
+    "scene.n_val=1",
+    "scene.n_test=2",
+    "budget=smoke",
+    "budget.steps=15",
 ]
 FIELD = "field=plenoxels"
 _CACHE: dict[str, Path] = {}
@@ -31,7 +36,7 @@ def shared_dataset_cache(tmp_path_factory):
 
 
 def nvs_bench(tmp: Path, *overrides: str, multirun: bool = False) -> subprocess.CompletedProcess:
-    cmd = [sys.executable, "-m", "bench.run"]
+    cmd = [sys.executable, "-m", "nvsbench.bench.run"]
     if multirun:
         cmd.append("-m")
     cache = _CACHE.get("dir", tmp / "cache")
@@ -71,7 +76,7 @@ def test_multirun_writes_one_record_per_cell(sweep_dir):
 
 
 def test_record_names_the_dataset_files_it_trained_on(sweep_dir):
-    from bench.results import files_digest
+    from nvsbench.bench.results import files_digest
 
     metas = list(_CACHE["dir"].glob("*/nvs_meta.json"))
     assert len(metas) == 1
@@ -108,10 +113,12 @@ def test_same_cell_same_seed_gives_identical_metrics(sweep_dir, tmp_path):
 def test_failing_cell_is_recorded_and_the_sweep_goes_on(tmp_path):
     # An infinite learning rate poisons the parameters at the first step: the loss diverges.
     # (Plenoxels sets its own per-tensor learning rates: poison the density's.)
-    nvs_bench(tmp_path, FIELD, "integrator=quadrature", "field.impl.lr_density=inf,2.0",
-              multirun=True)
-    recs = {r["config"]["field"]["impl"]["lr_density"] == float("inf"): r
-            for r in records(tmp_path)}
+    nvs_bench(
+        tmp_path, FIELD, "integrator=quadrature", "field.impl.lr_density=inf,2.0", multirun=True
+    )
+    recs = {
+        r["config"]["field"]["impl"]["lr_density"] == float("inf"): r for r in records(tmp_path)
+    }
     assert recs[True]["status"] == "failed"
     assert "diverged" in recs[True]["error"] and recs[True]["failed_step"] == 1
     assert recs[False]["status"] == "ok"
@@ -152,16 +159,28 @@ def test_rerun_true_keeps_the_old_record(tmp_path):
 
 
 def test_submitit_local_multirun_completes(tmp_path):
-    nvs_bench(tmp_path, FIELD, "integrator=quadrature,ours_unbiased",
-              "hydra/launcher=submitit_local", "hydra.launcher.timeout_min=10", multirun=True)
+    nvs_bench(
+        tmp_path,
+        FIELD,
+        "integrator=quadrature,ours_unbiased",
+        "hydra/launcher=submitit_local",
+        "hydra.launcher.timeout_min=10",
+        multirun=True,
+    )
     recs = records(tmp_path)
     assert sorted(r["integrator"] for r in recs) == ["ours_unbiased", "quadrature"]
     assert all(r["status"] == "ok" for r in recs)
 
 
 def test_joblib_parallel_launcher_splits_threads(tmp_path):
-    nvs_bench(tmp_path, FIELD, "integrator=quadrature,ours_unbiased",
-              "hydra/launcher=parallel", "n_jobs=2", multirun=True)
+    nvs_bench(
+        tmp_path,
+        FIELD,
+        "integrator=quadrature,ours_unbiased",
+        "hydra/launcher=parallel",
+        "n_jobs=2",
+        multirun=True,
+    )
     recs = records(tmp_path)
     assert len(recs) == 2
     assert all(r["machine"]["torch_threads"] == max(1, (os.cpu_count() or 1) // 2) for r in recs)
@@ -174,17 +193,31 @@ def test_equal_wall_time_budget_scales_steps_from_the_reference_record(tmp_path)
     wall_s = 0.5
     expected = max(1, round(15 * wall_s / ref["timing"]["train_s"]))
     tiny = [o for o in TINY if not o.startswith("budget")]
-    cmd = [sys.executable, "-m", "bench.run", *tiny, FIELD, "integrator=quadrature",
-           "budget=equal_time", "budget.reference=smoke", f"budget.wall_s={wall_s}",
-           f"budget.calibrate_from={ref_dir / 'results'}", "budget.test_views=1",
-           f"results_dir={wall_dir / 'results'}", f"cache_dir={_CACHE['dir']}"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "nvsbench.bench.run",
+        *tiny,
+        FIELD,
+        "integrator=quadrature",
+        "budget=equal_time",
+        "budget.reference=smoke",
+        f"budget.wall_s={wall_s}",
+        f"budget.calibrate_from={ref_dir / 'results'}",
+        "budget.test_views=1",
+        f"results_dir={wall_dir / 'results'}",
+        f"cache_dir={_CACHE['dir']}",
+    ]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
     (rec,) = records(wall_dir)
     assert rec["status"] == "ok" and rec["budget"] == "equal_time"
     assert rec["train"]["steps"] == expected == rec["config"]["train_steps"]
     assert rec["train"]["calibrated_from"] == {
-        "record": ref["cell"], "steps": 15, "train_s": ref["timing"]["train_s"]}
+        "record": ref["cell"],
+        "steps": 15,
+        "train_s": ref["timing"]["train_s"],
+    }
     # a cell with no reference record fails with the fix in its error; the sweep goes on
     cmd[cmd.index("integrator=quadrature")] = "integrator=ours_unbiased"
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from scenes.blender import (
+from nvsbench.scenes.blender import (
     DEFAULT_NERF_SYNTHETIC_AABB,
     DatasetError,
     downsample_straight,
@@ -18,7 +18,7 @@ from scenes.blender import (
     write_metadata,
     write_split,
 )
-from scenes.cameras import focal_from_fov, look_at, sphere_point
+from nvsbench.scenes.cameras import focal_from_fov, look_at, sphere_point
 
 ANGLE = 0.6911112070083618  # NeRF-synthetic lego's camera_angle_x
 
@@ -41,12 +41,17 @@ def _write_nerf_folder(root, splits=("train", "test"), n=2, h=6, w=8, file_paths
             name = fp[2:] if fp.startswith("./") else fp
             if not name.endswith(".png"):
                 name += ".png"
-            Image.fromarray(_rgba(1, h, w, seed=i)[0], "RGBA").save(root / name.replace(
-                "SPLIT", s))
-            frames.append({"file_path": fp.replace("SPLIT", s), "rotation": 0.0125,
-                           "transform_matrix": _poses(n)[i].tolist()})
+            Image.fromarray(_rgba(1, h, w, seed=i)[0], "RGBA").save(root / name.replace("SPLIT", s))
+            frames.append(
+                {
+                    "file_path": fp.replace("SPLIT", s),
+                    "rotation": 0.0125,
+                    "transform_matrix": _poses(n)[i].tolist(),
+                }
+            )
         (root / f"transforms_{s}.json").write_text(
-            json.dumps({"camera_angle_x": ANGLE, "frames": frames}))
+            json.dumps({"camera_angle_x": ANGLE, "frames": frames})
+        )
 
 
 def _edit_frames(root, split, fn):
@@ -127,16 +132,20 @@ def test_downscale_averages_premultiplied_colour(tmp_path):
 def test_missing_image_names_the_path(tmp_path):
     _write_nerf_folder(tmp_path)
     os.remove(tmp_path / "test" / "r_1.png")
-    with pytest.raises(DatasetError, match=r"transforms_test.json frame 1: image file not found: "
-                                           r".*test[/\\]r_1\.png"):
+    with pytest.raises(
+        DatasetError,
+        match=r"transforms_test.json frame 1: image file not found: "
+        r".*test[/\\]r_1\.png",
+    ):
         load_blender(tmp_path).split("test")
 
 
 def test_frame_without_transform_matrix(tmp_path):
     _write_nerf_folder(tmp_path)
     _edit_frames(tmp_path, "train", lambda fr: fr[1].pop("transform_matrix"))
-    with pytest.raises(DatasetError, match="transforms_train.json frame 1: missing key "
-                                           "'transform_matrix'"):
+    with pytest.raises(
+        DatasetError, match="transforms_train.json frame 1: missing key 'transform_matrix'"
+    ):
         load_blender(tmp_path).split("train")
 
 
@@ -150,14 +159,17 @@ def test_non_4x4_matrix(tmp_path):
 def test_wrong_size_image(tmp_path):
     _write_nerf_folder(tmp_path, n=3)
     Image.fromarray(_rgba(1, 6, 7)[0], "RGBA").save(tmp_path / "train" / "r_2.png")
-    with pytest.raises(DatasetError, match=r"frame 2: image .*r_2\.png is 7x6 .* frame 0 of this "
-                                           r"split is 8x6"):
+    with pytest.raises(
+        DatasetError,
+        match=r"frame 2: image .*r_2\.png is 7x6 .* frame 0 of this "
+        r"split is 8x6",
+    ):
         load_blender(tmp_path).split("train")
 
 
 @pytest.mark.parametrize(
-    "bad", ["../outside/r_0", "./train/../../outside/r_0", "/etc/passwd", "..\\x\\r_0",
-            "C:\\data\\r_0"],
+    "bad",
+    ["../outside/r_0", "./train/../../outside/r_0", "/etc/passwd", "..\\x\\r_0", "C:\\data\\r_0"],
 )
 def test_path_escaping_the_folder_is_refused(tmp_path, bad):
     root = tmp_path / "ds"

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from scenes.bricks import (
+from nvsbench.scenes.bricks import (
     BRICK_HEIGHT,
     FIT_HALF_EXTENT,
     MATERIALS,
@@ -26,13 +26,16 @@ def test_brick_body_and_studs_on_a_regular_pitch():
     np.testing.assert_allclose(body.extents[:2], [4 * PITCH, 2 * PITCH], atol=0.05)
     studs = [b for b in bodies if b is not body]
     centres = np.array(sorted((b.bounds.mean(0) for b in studs), key=tuple))
-    np.testing.assert_allclose(sorted(set(np.round(centres[:, 0], 6))), 1.0 + PITCH * (
-        np.arange(4) + 0.5))
-    np.testing.assert_allclose(sorted(set(np.round(centres[:, 1], 6))), 2.0 + PITCH * (
-        np.arange(2) + 0.5))
+    np.testing.assert_allclose(
+        sorted(set(np.round(centres[:, 0], 6))), 1.0 + PITCH * (np.arange(4) + 0.5)
+    )
+    np.testing.assert_allclose(
+        sorted(set(np.round(centres[:, 1], 6))), 2.0 + PITCH * (np.arange(2) + 0.5)
+    )
     for s in studs:
-        np.testing.assert_allclose(s.bounds[:, 2], [3.0 + BRICK_HEIGHT,
-                                                    3.0 + BRICK_HEIGHT + STUD_HEIGHT])
+        np.testing.assert_allclose(
+            s.bounds[:, 2], [3.0 + BRICK_HEIGHT, 3.0 + BRICK_HEIGHT + STUD_HEIGHT]
+        )
         assert s.extents[0] == pytest.approx(2 * STUD_RADIUS, rel=0.02)
     assert not brick(1, 1, with_studs=False).split(only_watertight=False)[1:]
     with pytest.raises(ValueError, match="at least 1x1"):
@@ -47,8 +50,9 @@ def test_scenes_fit_the_box(name):
     assert (hi - lo).max() == pytest.approx(2 * FIT_HALF_EXTENT)  # scaled to fill the box
     np.testing.assert_allclose(lo + hi, 0.0, atol=1e-9)  # centred
     m = s.combined_mesh()
-    assert isinstance(m, trimesh.Trimesh) and len(m.faces) == sum(len(p.mesh.faces)
-                                                                  for p in s.parts)
+    assert isinstance(m, trimesh.Trimesh) and len(m.faces) == sum(
+        len(p.mesh.faces) for p in s.parts
+    )
     assert m.visual.face_colors.shape == (len(m.faces), 4)
 
 
@@ -58,8 +62,13 @@ def test_truck_composition():
     saturated = {"red", "blue", "yellow", "green"}
     assert saturated <= colours
     # Four wheels: the large black cylinders.
-    wheels = [p for p in s.parts if p.material.name == "black" and p.mesh.extents[0] > 0.1
-              and abs(p.mesh.extents[0] - p.mesh.extents[2]) < 1e-6]
+    wheels = [
+        p
+        for p in s.parts
+        if p.material.name == "black"
+        and p.mesh.extents[0] > 0.1
+        and abs(p.mesh.extents[0] - p.mesh.extents[2]) < 1e-6
+    ]
     assert len(wheels) == 4
     assert not s.has_transparency
 

@@ -13,10 +13,10 @@ import torch
 import trimesh
 from conftest import TINY_SCENE, scene_config
 
-from scenes.blender import METADATA_FILE, load_blender, verify_dataset
-from scenes.bricks import SCENE_AABB
-from scenes.cameras import generate_rays
-from scenes.generate import (
+from nvsbench.scenes.blender import METADATA_FILE, load_blender, verify_dataset
+from nvsbench.scenes.bricks import SCENE_AABB
+from nvsbench.scenes.cameras import generate_rays
+from nvsbench.scenes.generate import (
     GENERATOR_VERSION,
     cached_dataset_dir,
     camera_poses,
@@ -41,8 +41,9 @@ def test_fixtures(lego_brick_32, lego_truck_32):
             assert sp.poses.shape == (count, 4, 4)
             assert sp.depths.shape == (count, 32, 32)
             assert 0.05 < sp.images[..., 3].mean() < 0.6  # the object is in view, not cropped
-            border = np.concatenate([sp.images[:, 0], sp.images[:, -1], sp.images[:, :, 0],
-                                     sp.images[:, :, -1]], axis=1)
+            border = np.concatenate(
+                [sp.images[:, 0], sp.images[:, -1], sp.images[:, :, 0], sp.images[:, :, -1]], axis=1
+            )
             assert border[..., 3].max() == 0.0
         assert (ds.root / "mesh.ply").is_file()
         assert ds.metadata["generator_version"] == GENERATOR_VERSION
@@ -54,8 +55,9 @@ def test_saved_depth_poses_and_mesh_agree(lego_truck_32):
     mesh.ply) is one consistent world: back-projected depth lands on the saved mesh."""
     mesh = trimesh.load(lego_truck_32.root / "mesh.ply", force="mesh")
     sp = lego_truck_32.split("train")
-    o, d = generate_rays(torch.as_tensor(sp.poses), sp.height, sp.width, sp.focal,
-                         dtype=torch.float64)
+    o, d = generate_rays(
+        torch.as_tensor(sp.poses), sp.height, sp.width, sp.focal, dtype=torch.float64
+    )
     o, d = o.numpy(), d.numpy()
     cos = np.einsum("nhwc,nc->nhw", d, -sp.poses[:, :3, 2].astype(np.float64))
     hit = sp.depths > 0
@@ -94,8 +96,11 @@ def test_config_hash_keys_pixels_only():
 
 
 def test_unknown_scene_name_lists_choices(tmp_path):
-    with pytest.raises(KeyError, match=r"unknown scene name 'lego_spaceship'.*lego_brick.*"
-                                       r"lego_glass.*lego_truck"):
+    with pytest.raises(
+        KeyError,
+        match=r"unknown scene name 'lego_spaceship'.*lego_brick.*"
+        r"lego_glass.*lego_truck",
+    ):
         load_scene({"name": "lego_spaceship", "kind": "generated"}, tmp_path)
     with pytest.raises(ValueError, match=r"scene kind 'mesh' unknown.*generated.*blender"):
         load_scene({"name": "lego_brick", "kind": "mesh"}, tmp_path)
@@ -126,8 +131,12 @@ def test_generate_dataset_is_atomic_and_refuses_non_empty(tmp_path):
     assert stats["n_views"] == 4
     meta = json.loads((out / METADATA_FILE).read_text())
     assert meta["scene"] == "lego_glass" and meta["aabb"] == SCENE_AABB.tolist()
-    assert set(meta["files"]) >= {"transforms_train.json", "train/r_0.png",
-                                  "train/r_0_depth.npy", "mesh.ply"}
+    assert set(meta["files"]) >= {
+        "transforms_train.json",
+        "train/r_0.png",
+        "train/r_0_depth.npy",
+        "mesh.ply",
+    }
     assert oct(out.stat().st_mode & 0o777) == oct(0o755)
     with pytest.raises(FileExistsError, match="not empty"):
         generate_dataset(scene_config("lego_glass", **MICRO), out)
@@ -141,8 +150,9 @@ def test_kind_blender_loads_path_with_downscale(tmp_path):
     cfg = {**scene_config("blender"), "path": str(tmp_path / "ds"), "downscale": 2}
     ds = load_scene(cfg, tmp_path / "cache")
     assert ds.split("train").images.shape == (2, 8, 8, 4)
-    assert ds.split("train").focal == pytest.approx(load_blender(tmp_path / "ds")
-                                                    .split("train").focal / 2)
+    assert ds.split("train").focal == pytest.approx(
+        load_blender(tmp_path / "ds").split("train").focal / 2
+    )
     assert not (tmp_path / "cache").exists()
 
 
@@ -156,8 +166,9 @@ def test_cli_writes_dataset_and_nothing_else(tmp_path):
     # config_path resolution differs from `python -m`.
     argv = ["nvs-scene", "scene=lego_brick", f"out={out}", *overrides]
     code = f"import sys; from scenes.cli import main; sys.argv = {argv!r}; main()"
-    r = subprocess.run([sys.executable, "-c", code], cwd=cwd, env=env, capture_output=True,
-                       text=True, timeout=120)
+    r = subprocess.run(
+        [sys.executable, "-c", code], cwd=cwd, env=env, capture_output=True, text=True, timeout=120
+    )
     assert r.returncode == 0, r.stderr
     assert "lego_brick 16x16, 4 views" in r.stdout
     assert list(cwd.iterdir()) == []  # Hydra wrote nothing into the working directory
@@ -170,9 +181,15 @@ def test_scene_configs_are_plain_and_complete():
     for name in ("lego_brick", "lego_truck", "lego_glass"):
         cfg = scene_config(name)
         assert cfg["name"] == name and cfg["kind"] == "generated"
-        assert {**TINY_SCENE, **cfg}.keys() >= {"resolution", "n_train", "n_val", "n_test",
-                                                "radius", "fov_deg", "seed"}
-        assert (cfg["resolution"], cfg["n_train"], cfg["n_val"], cfg["n_test"]) == (64, 100,
-                                                                                    10, 25)
+        assert {**TINY_SCENE, **cfg}.keys() >= {
+            "resolution",
+            "n_train",
+            "n_val",
+            "n_test",
+            "radius",
+            "fov_deg",
+            "seed",
+        }
+        assert (cfg["resolution"], cfg["n_train"], cfg["n_val"], cfg["n_test"]) == (64, 100, 10, 25)
         assert "_target_" not in cfg
     assert scene_config("blender")["kind"] == "blender"

@@ -7,9 +7,15 @@ import pytest
 import torch
 import trimesh
 
-from scenes.bricks import MATERIALS, BrickScene, box, build_scene
-from scenes.cameras import focal_from_fov, generate_rays, look_at, project_points, sphere_point
-from scenes.render import render_views
+from nvsbench.scenes.bricks import MATERIALS, BrickScene, box, build_scene
+from nvsbench.scenes.cameras import (
+    focal_from_fov,
+    generate_rays,
+    look_at,
+    project_points,
+    sphere_point,
+)
+from nvsbench.scenes.render import render_views
 
 RES = 48
 FOCAL = focal_from_fov(RES, np.radians(40.0))
@@ -72,7 +78,8 @@ def test_silhouette_matches_ray_casting(truck_views):
         a = img[..., 3]
         np.testing.assert_allclose(
             [(a * i).sum() / a.sum(), (a * j).sum() / a.sum()],
-            [i[hit].mean(), j[hit].mean()], atol=0.2,
+            [i[hit].mean(), j[hit].mean()],
+            atol=0.2,
         )
 
 
@@ -120,9 +127,9 @@ def test_glass_alpha_is_its_opacity():
     s.add(box([1.0, 0.1, 1.0], [-0.5, -0.05, -0.5]), "glass")
     pose = look_at(sphere_point(3.0, -np.pi / 2, 0.0))
     rgba, depth = render_views(s, pose[None], RES, RES, FOCAL)
-    centre = rgba[0, RES // 2 - 4: RES // 2 + 4, RES // 2 - 4: RES // 2 + 4]
+    centre = rgba[0, RES // 2 - 4 : RES // 2 + 4, RES // 2 - 4 : RES // 2 + 4]
     np.testing.assert_allclose(centre[..., 3], MATERIALS["glass"].base_color[3], atol=2 / 255)
-    assert (depth[0, RES // 2, RES // 2] == pytest.approx(2.95, abs=0.01))
+    assert depth[0, RES // 2, RES // 2] == pytest.approx(2.95, abs=0.01)
 
 
 def test_fast_opaque_path_matches_two_background_matting():

@@ -5,13 +5,13 @@ from __future__ import annotations
 
 import torch
 
-from methods.encodings.sparse_voxels import (
+from nvsbench.methods.encodings.sparse_voxels import (
     SparseVoxels,
     ray_box_intervals_reference,
     ray_lattice_segments,
 )
-from methods.rays import Rays
-from scenes.cameras import ray_aabb
+from nvsbench.methods.rays import Rays
+from nvsbench.scenes.cameras import ray_aabb
 
 AABB = torch.tensor([[-1.0, -0.5, -1.0], [1.0, 1.5, 0.5]])  # not a cube, not centred
 

@@ -9,8 +9,8 @@ import pytest
 import torch
 from scipy.integrate import quad
 
-from methods.fields.volume1d import Volume1DField
-from scenes.volumes1d import (
+from nvsbench.methods.fields.volume1d import Volume1DField
+from nvsbench.scenes.volumes1d import (
     PROFILES,
     SLOPE_SERIES_MAX,
     Profile1D,
@@ -42,8 +42,9 @@ def _numpy_reference(p: Profile1D):
     for i in range(len(tk) - 1):
         kw = {"epsabs": 1e-14, "epsrel": 1e-13, "limit": 200}
         for c in range(3):
-            colour[c] += quad(lambda x, c=c: p_t(x) * np.interp(x, tk, ck[:, c]),
-                              tk[i], tk[i + 1], **kw)[0]
+            colour[c] += quad(
+                lambda x, c=c: p_t(x) * np.interp(x, tk, ck[:, c]), tk[i], tk[i + 1], **kw
+            )[0]
         depth += quad(lambda x: p_t(x) * x, tk[i], tk[i + 1], **kw)[0]
     return colour, 1.0 - math.exp(-lam_k[-1]), depth
 
@@ -76,22 +77,35 @@ def test_optical_depth_matches_fine_trapezoid(name):
 
 # quad warns that it cannot certify 1e-14; its result is still at rounding level here.
 @pytest.mark.filterwarnings("ignore::scipy.integrate.IntegrationWarning")
-@pytest.mark.parametrize("b_over", [-10.0, -1.0001, -0.9999, -1e-6, 0.0, 1e-6, 0.9999, 1.0001,
-                                    10.0])
+@pytest.mark.parametrize(
+    "b_over", [-10.0, -1.0001, -0.9999, -1e-6, 0.0, 1e-6, 0.9999, 1.0001, 10.0]
+)
 def test_segment_integral_all_regimes(b_over):
     b = b_over * SLOPE_SERIES_MAX
     for a in [0.0, 1e-7, 0.3, 2.0, 7.99, 8.01, 30.0, 200.0]:
         if a + 2 * b < 0:  # σ_b < 0: not a valid segment
             continue
         got = float(segment_f(torch.tensor(a, dtype=F64), torch.tensor(b, dtype=F64)))
-        ref = quad(lambda u, a=a: math.exp(-a * u - b * u * u), 0.0, 1.0, epsabs=1e-16,
-                   epsrel=1e-14, limit=200)[0]
+        ref = quad(
+            lambda u, a=a: math.exp(-a * u - b * u * u),
+            0.0,
+            1.0,
+            epsabs=1e-16,
+            epsrel=1e-14,
+            limit=200,
+        )[0]
         assert abs(got - ref) <= 1e-13 * ref, (a, b, got, ref)
     # Large slopes both ways (closed forms far from the series).
     for a, b in [(0.0, 50.0), (1.0, 300.0), (100.0, -50.0), (60.0, -30.0)]:
         got = float(segment_f(torch.tensor(a, dtype=F64), torch.tensor(b, dtype=F64)))
-        ref = quad(lambda u, a=a, b=b: math.exp(-a * u - b * u * u), 0.0, 1.0, epsabs=1e-16,
-                   epsrel=1e-13, points=[0.01, 0.1])[0]
+        ref = quad(
+            lambda u, a=a, b=b: math.exp(-a * u - b * u * u),
+            0.0,
+            1.0,
+            epsabs=1e-16,
+            epsrel=1e-13,
+            points=[0.01, 0.1],
+        )[0]
         assert abs(got - ref) <= 1e-12 * ref, (a, b, got, ref)
 
 
@@ -159,9 +173,18 @@ def test_field_matches_profile(name):
     rays, near, far = field.canonical_rays(2)
     t = torch.linspace(field.near - 0.5, field.far + 0.5, 101, dtype=F64)[None].expand(2, -1)
     x = rays.at(t)
-    assert torch.allclose(field.density(x), torch.tensor(
-        np.interp(t.numpy(), np.array(field.profile.t), np.array(field.profile.sigma),
-                  left=0.0, right=0.0)))
+    assert torch.allclose(
+        field.density(x),
+        torch.tensor(
+            np.interp(
+                t.numpy(),
+                np.array(field.profile.t),
+                np.array(field.profile.sigma),
+                left=0.0,
+                right=0.0,
+            )
+        ),
+    )
     lam = field.optical_depth(rays, t)
     assert lam.requires_grad  # differentiable in the knot densities
     assert torch.equal(lam.detach(), optical_depth_1d(field.t_knots, field.sigma.detach(), t))

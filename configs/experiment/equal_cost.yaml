@@ -17,6 +17,6 @@ hydra:
       integrator.n_color: 4,8,16,32,64
   callbacks:
     report:
-      _target_: bench.report.ReportCallback
+      _target_: nvsbench.bench.report.ReportCallback
       name: equal_cost
       out_dir: reports

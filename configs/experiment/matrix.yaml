@@ -15,6 +15,6 @@ hydra:
       integrator: quadrature,hierarchical,ours_trapezoid,ours_unbiased,ours_hierarchical
   callbacks:
     report:
-      _target_: bench.report.ReportCallback
+      _target_: nvsbench.bench.report.ReportCallback
       name: matrix
       out_dir: reports

@@ -15,7 +15,7 @@ hydra:
       integrator: quadrature,hierarchical,ours_trapezoid,ours_unbiased,ours_hierarchical
   callbacks:
     report:
-      _target_: bench.report.ReportCallback
+      _target_: nvsbench.bench.report.ReportCallback
       name: quick
       out_dir: reports
       extra_sections: [reports/perf.md]   # the nvs-perf section, included when present

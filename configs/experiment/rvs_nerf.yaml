@@ -15,6 +15,6 @@ hydra:
       seed: 0,1,2
   callbacks:
     report:
-      _target_: bench.report.ReportCallback
+      _target_: nvsbench.bench.report.ReportCallback
       name: rvs_nerf
       out_dir: reports

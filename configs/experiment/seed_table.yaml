@@ -16,6 +16,6 @@ hydra:
       integrator: quadrature,ours_trapezoid
   callbacks:
     report:
-      _target_: bench.report.ReportCallback
+      _target_: nvsbench.bench.report.ReportCallback
       name: seed_table
       out_dir: reports

@@ -20,6 +20,6 @@ hydra:
       integrator: quadrature,hierarchical,ours_trapezoid,ours_unbiased,ours_hierarchical
   callbacks:
     report:
-      _target_: bench.report.ReportCallback
+      _target_: nvsbench.bench.report.ReportCallback
       name: smoke
       out_dir: ${results_dir}

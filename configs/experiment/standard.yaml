@@ -15,6 +15,6 @@ hydra:
       integrator: quadrature
   callbacks:
     report:
-      _target_: bench.report.ReportCallback
+      _target_: nvsbench.bench.report.ReportCallback
       name: standard
       out_dir: reports

@@ -4,7 +4,7 @@
 # PSNR after 550 steps, 80-120 s on one shared CPU thread).
 name: dvgo
 impl:
-  _target_: methods.fields.dvgo.DVGO
+  _target_: nvsbench.methods.fields.dvgo.DVGO
   coarse_resolution: 33
   coarse_frac: 0.15
   fine_resolutions: [33, 65]

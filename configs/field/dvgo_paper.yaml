@@ -4,7 +4,7 @@
 # Resolutions are vertex counts, nested (R - 1 doubles) where possible.
 name: dvgo_paper
 impl:
-  _target_: methods.fields.dvgo.DVGO
+  _target_: nvsbench.methods.fields.dvgo.DVGO
   coarse_resolution: 101
   coarse_frac: 0.2
   fine_resolutions: [41, 81, 121, 161]

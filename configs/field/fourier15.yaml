@@ -2,7 +2,7 @@
 # for density (squared), a small colour MLP.
 name: fourier15
 impl:
-  _target_: methods.fields.fourier.FourierSquare
+  _target_: nvsbench.methods.fields.fourier.FourierSquare
   n_features: 15
   frequencies: gaussian
   freq_std: 4.0

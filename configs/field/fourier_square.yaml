@@ -3,7 +3,7 @@
 # lego_truck 64x64, 600 steps x 512 rays, quadrature 64, seed 0: test PSNR 21.22 dB (5 views).
 name: fourier_square
 impl:
-  _target_: methods.fields.fourier.FourierSquare
+  _target_: nvsbench.methods.fields.fourier.FourierSquare
   n_features: 32
   frequencies: gaussian
   freq_std: 4.0

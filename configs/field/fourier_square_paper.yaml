@@ -2,7 +2,7 @@
 # |k|_inf <= 2 (63 features, u = pi k) and a 4x128 colour MLP.
 name: fourier_square_paper
 impl:
-  _target_: methods.fields.fourier.FourierSquare
+  _target_: nvsbench.methods.fields.fourier.FourierSquare
   frequencies: grid
   grid_max: 2
   density_lr_mult: 10.0

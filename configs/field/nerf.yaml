@@ -4,7 +4,7 @@
 # (the paper's) reached 18.72 dB (L=6) in that budget, so the quick scale uses the larger lr.
 name: nerf
 impl:
-  _target_: methods.fields.nerf.NeRF
+  _target_: nvsbench.methods.fields.nerf.NeRF
   n_layers: 4
   width: 128
   skips: [2]

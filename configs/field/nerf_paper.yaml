@@ -3,7 +3,7 @@
 # Adam 5e-4 decayed to 5e-5, 4096 rays per batch.
 name: nerf_paper
 impl:
-  _target_: methods.fields.nerf.NeRF
+  _target_: nvsbench.methods.fields.nerf.NeRF
   n_layers: 8
   width: 256
   skips: [4]

@@ -3,7 +3,7 @@
 # lego_truck 64x64, 600 steps x 512 rays, quadrature 64, seed 0: test PSNR 26.67 dB (5 views).
 name: nerf_sh
 impl:
-  _target_: methods.fields.nerf_sh.NeRFSH
+  _target_: nvsbench.methods.fields.nerf_sh.NeRFSH
   n_layers: 4
   width: 128
   skips: [2]

@@ -1,7 +1,7 @@
 # NeRF-SH as in PlenOctrees (Yu et al. 2021): NeRF's 8x256 trunk with skip, SH degree 3.
 name: nerf_sh_paper
 impl:
-  _target_: methods.fields.nerf_sh.NeRFSH
+  _target_: nvsbench.methods.fields.nerf_sh.NeRFSH
   n_layers: 8
   width: 256
   skips: [4]

@@ -3,7 +3,7 @@
 # lego_truck 64x64, 600 steps x 512 rays, quadrature 64, seed 0: test PSNR 27.79 dB (5 views).
 name: nerf_square
 impl:
-  _target_: methods.fields.nerf.NeRF
+  _target_: nvsbench.methods.fields.nerf.NeRF
   n_layers: 4
   width: 128
   skips: [2]

@@ -1,7 +1,7 @@
 # NeRF 8x256 (paper scale) with a square density activation.
 name: nerf_square_paper
 impl:
-  _target_: methods.fields.nerf.NeRF
+  _target_: nvsbench.methods.fields.nerf.NeRF
   n_layers: 8
   width: 256
   skips: [4]

@@ -4,7 +4,7 @@
 # still forming at this coarse sample spacing; 0.002 with a longer warm-up trains stably.
 name: ngp
 impl:
-  _target_: methods.fields.ngp.NGP
+  _target_: nvsbench.methods.fields.ngp.NGP
   n_levels: 8
   n_features: 2
   log2_table_size: 16

@@ -5,7 +5,7 @@
 # harness), 2^18 samples per batch (≈ 4096 rays at NeRF-synthetic occupancy), L2 1e-6 on MLPs.
 name: ngp_paper
 impl:
-  _target_: methods.fields.ngp.NGP
+  _target_: nvsbench.methods.fields.ngp.NGP
   n_levels: 16
   n_features: 2
   log2_table_size: 19

@@ -3,7 +3,7 @@
 # softplus density (ReLU, the paper's, sometimes died at this lr: σ = 0 everywhere, white image).
 name: nsvf
 impl:
-  _target_: methods.fields.nsvf.NSVF
+  _target_: nvsbench.methods.fields.nsvf.NSVF
   resolution: 16
   embed_dim: 16
   init_std: 0.1

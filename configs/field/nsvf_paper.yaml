@@ -4,7 +4,7 @@
 # progressive subdivision at 5k, 25k, 75k of 150k steps; Adam lr 1e-3 with decay, 4096 rays.
 name: nsvf_paper
 impl:
-  _target_: methods.fields.nsvf.NSVF
+  _target_: nvsbench.methods.fields.nsvf.NSVF
   resolution: 10
   embed_dim: 32
   init_std: 0.1

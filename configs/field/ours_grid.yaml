@@ -4,7 +4,7 @@
 # test PSNR after 750 steps, ~106 s on one shared CPU thread).
 name: ours_grid
 impl:
-  _target_: methods.fields.ours_grid.OursGrid
+  _target_: nvsbench.methods.fields.ours_grid.OursGrid
   resolution: 33
   upsample_to: [65]
   upsample_at: [0.25]

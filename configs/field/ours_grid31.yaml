@@ -2,7 +2,7 @@
 # nested so the field is unchanged by the upsampling), for the seed's 15 vs 31 grid-points study.
 name: ours_grid31
 impl:
-  _target_: methods.fields.ours_grid.OursGrid
+  _target_: nvsbench.methods.fields.ours_grid.OursGrid
   resolution: 16
   upsample_to: [31]
   upsample_at: [0.25]

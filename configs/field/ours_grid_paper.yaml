@@ -2,7 +2,7 @@
 # 16 features, 2x64 MLP with view SH degree 2.
 name: ours_grid_paper
 impl:
-  _target_: methods.fields.ours_grid.OursGrid
+  _target_: nvsbench.methods.fields.ours_grid.OursGrid
   resolution: 33
   upsample_to: [65, 129]
   upsample_at: [0.1, 0.3]

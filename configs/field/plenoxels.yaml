@@ -4,7 +4,7 @@
 # PSNR in 120 s on one shared CPU thread).
 name: plenoxels
 impl:
-  _target_: methods.fields.plenoxels.Plenoxels
+  _target_: nvsbench.methods.fields.plenoxels.Plenoxels
   resolution: 33
   upsample_to: [65]
   upsample_at: [0.5]

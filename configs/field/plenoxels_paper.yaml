@@ -4,7 +4,7 @@
 # lr_sh 1e-2); the harness uses Adam with these per-tensor rates instead.
 name: plenoxels_paper
 impl:
-  _target_: methods.fields.plenoxels.Plenoxels
+  _target_: nvsbench.methods.fields.plenoxels.Plenoxels
   resolution: 129
   upsample_to: [257, 513]
   upsample_at: [0.1, 0.2]

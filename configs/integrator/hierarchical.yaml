@@ -5,7 +5,7 @@
 name: hierarchical
 n_color: 96
 impl:
-  _target_: methods.integrators.hierarchical.Hierarchical
+  _target_: nvsbench.methods.integrators.hierarchical.Hierarchical
   n_color: ${..n_color}
   coarse_fraction: 0.333
   min_coarse: 2

@@ -3,7 +3,7 @@
 name: ours_hierarchical
 n_color: 32
 impl:
-  _target_: methods.integrators.opacity_inversion.OursHierarchical
+  _target_: nvsbench.methods.integrators.opacity_inversion.OursHierarchical
   n_samples: ${..n_color}
   n_density: 64         # spline knots equally spread on [near, far] (stratified in training)
   n_refine: 0           # 16 + 24 refined knots made this proposal worse at the quick budget

@@ -3,7 +3,7 @@
 name: ours_unbiased
 n_color: 16
 impl:
-  _target_: methods.integrators.opacity_inversion.OursUnbiased
+  _target_: nvsbench.methods.integrators.opacity_inversion.OursUnbiased
   n_samples: ${..n_color}
   n_density: 16         # spline knots equally spread on [near, far] (stratified in training)
   n_refine: 24          # + knots at opacity strata of that spline (see OpacitySource)

@@ -2,5 +2,5 @@
 name: quadrature
 n_color: 64            # colour (and density) evaluations per ray
 impl:
-  _target_: methods.integrators.quadrature.Quadrature
+  _target_: nvsbench.methods.integrators.quadrature.Quadrature
   n_samples: ${..n_color}

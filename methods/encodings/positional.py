@@ -56,7 +56,7 @@ class PositionalEncoding(nn.Module):
         # [..., 2L, in_dim] -> sin in place -> flatten to [..., 2L·in_dim]. The π/2 is added as
         # a Python float so it is rounded in x's own precision.
         arg = x[..., None, :] * scales[:, None]
-        arg[..., self.n_frequencies:, :] += HALF_PI
+        arg[..., self.n_frequencies :, :] += HALF_PI
         # In place only when no gradient flows to x (sin's backward needs its input).
         enc = (arg.sin() if arg.requires_grad else arg.sin_()).flatten(-2)
         if self.include_input:

@@ -26,7 +26,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-from methods.rays import Rays
+from nvsbench.methods.rays import Rays
 
 # Segments shorter than this (in units of t, i.e. world length for unit directions) are
 # dropped: they come from coincident plane crossings (ray through a lattice edge / corner) and
@@ -307,9 +307,7 @@ class SparseVoxels(nn.Module):
         return out
 
     # ------------------------------------------------------------------------ ray traversal
-    def ray_segments(
-        self, rays: Rays, near: Tensor, far: Tensor
-    ) -> tuple[Tensor, Tensor, Tensor]:
+    def ray_segments(self, rays: Rays, near: Tensor, far: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         """The voxels each ray crosses, in order: ``(t_start [n, S], t_end [n, S],
         voxel_id [n, S])`` with ``voxel_id = -1`` for empty or invalid segments."""
         t0, t1, cell, valid = ray_lattice_segments(rays, near, far, self.aabb, self.resolution)
@@ -321,9 +319,7 @@ class SparseVoxels(nn.Module):
         t0, t1, vid = self.ray_segments(rays, near, far)
         return first_last_hit(t0, t1, vid >= 0, near, far)
 
-    def ray_bounds_reference(
-        self, rays: Rays, near: Tensor, far: Tensor
-    ) -> tuple[Tensor, Tensor]:
+    def ray_bounds_reference(self, rays: Rays, near: Tensor, far: Tensor) -> tuple[Tensor, Tensor]:
         """Brute force over all voxels' boxes (small voxel counts only)."""
         lo, hi = self.voxel_bounds()
         t_in, t_out, hit = ray_box_intervals_reference(rays, near, far, lo, hi)
@@ -358,8 +354,9 @@ class SparseVoxels(nn.Module):
         # One (child voxel, corner) occurrence per new vertex; any parent containing the vertex
         # gives the same value (parents agree on shared faces).
         v = self.voxel_vertices.reshape(-1)  # [8 * 8V]
-        first_use = torch.full((self.vertex_keys.shape[0],), v.shape[0], dtype=torch.long,
-                               device=v.device)
+        first_use = torch.full(
+            (self.vertex_keys.shape[0],), v.shape[0], dtype=torch.long, device=v.device
+        )
         first_use.scatter_reduce_(0, v, torch.arange(v.shape[0], device=v.device), reduce="amin")
         child_idx, corner_idx = first_use // 8, first_use % 8
         parent = parent_of_child[child_idx]

@@ -39,7 +39,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from methods.encodings.grid import (
+from nvsbench.methods.encodings.grid import (
     VertexMask,
     as_resolution,
     channels_first,
@@ -53,9 +53,9 @@ from methods.encodings.grid import (
     upsample_grid,
     vertex_mask_from_voxels,
 )
-from methods.fields.base import Field
-from methods.fields.grid_optical_depth import ExactGridOpticalDepth
-from methods.fields.ours_grid import ColorMLP, check_points
+from nvsbench.methods.fields.base import Field
+from nvsbench.methods.fields.grid_optical_depth import ExactGridOpticalDepth
+from nvsbench.methods.fields.ours_grid import ColorMLP, check_points
 
 
 def density_shift(alpha_init: float, voxel: float) -> float:
@@ -142,8 +142,12 @@ class DVGO(Field):
         self.coarse_mask = VertexMask(cres)  # occupancy from the coarse stage (all on before)
         self.fine_mask = VertexMask(fres)  # used by the vertex-density variant only
         self.register_buffer("stage", torch.zeros((), dtype=torch.long))  # 0 coarse, 1 fine
-        self.lrs = {"density": lr_density, "color": lr_color, "features": lr_features,
-                    "mlp": lr_mlp}
+        self.lrs = {
+            "density": lr_density,
+            "color": lr_color,
+            "features": lr_features,
+            "mlp": lr_mlp,
+        }
 
     @property
     def fine(self) -> bool:

@@ -30,10 +30,10 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from methods.encodings.positional import PositionalEncoding
-from methods.fields.base import Field
-from methods.fields.nerf import MLPTrunk, _flat
-from methods.rays import Rays
+from nvsbench.methods.encodings.positional import PositionalEncoding
+from nvsbench.methods.fields.base import Field
+from nvsbench.methods.fields.nerf import MLPTrunk, _flat
+from nvsbench.methods.rays import Rays
 
 # Below this |y| the derivative of sin(y)/y is taken from its Taylor series (truncation error
 # below float64 rounding there); above it the quotient (cos y - sinc y) / y loses at most
@@ -185,8 +185,11 @@ class FourierSquare(Field):
         xh = self._xhat(_flat(x, "FourierSquare: x"))
         f = torch.cos(torch.addmm(self.v, xh, self.u.T)) @ self.w
         h = self.color_trunk(self.pos_enc(xh))
-        hidden = F.linear(torch.cat([h, self.dir_enc(d.reshape(-1, 3))], -1),
-                          self.color_hidden.weight, self.color_hidden.bias)
+        hidden = F.linear(
+            torch.cat([h, self.dir_enc(d.reshape(-1, 3))], -1),
+            self.color_hidden.weight,
+            self.color_hidden.bias,
+        )
         rgb = torch.sigmoid(self.color_out(F.relu(hidden, inplace=True)))
         return (f * f).reshape(shape), rgb.reshape(*shape, 3)
 
@@ -252,8 +255,12 @@ class FourierSquare(Field):
         Safeguarded Newton on the exact Λ with the exact derivative σ; targets beyond the
         bracket's optical depth return ``far``.
         """
-        if tau.ndim != 2 or tau.shape[0] != len(rays) or near.shape != (len(rays),) \
-                or far.shape != near.shape:
+        if (
+            tau.ndim != 2
+            or tau.shape[0] != len(rays)
+            or near.shape != (len(rays),)
+            or far.shape != near.shape
+        ):
             raise ValueError(
                 f"invert_optical_depth: tau must be [n_rays={len(rays)}, m] and near/far "
                 f"[n_rays]; got {tuple(tau.shape)}, {tuple(near.shape)}, {tuple(far.shape)}"
@@ -299,5 +306,13 @@ class FourierSquare(Field):
         ]
 
 
-__all__ = ["FourierSquare", "GRID_FUNDAMENTAL", "INVERT_MAX_ITERS", "INVERT_TAU_TOL",
-           "SINC_TAYLOR_BELOW", "half_space_grid", "integral_cos", "sinc"]
+__all__ = [
+    "FourierSquare",
+    "GRID_FUNDAMENTAL",
+    "INVERT_MAX_ITERS",
+    "INVERT_TAU_TOL",
+    "SINC_TAYLOR_BELOW",
+    "half_space_grid",
+    "integral_cos",
+    "sinc",
+]

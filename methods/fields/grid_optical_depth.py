@@ -24,8 +24,8 @@ import math
 import torch
 from torch import Tensor
 
-from methods.encodings.grid import inside_unit_box, trilinear
-from methods.rays import Rays
+from nvsbench.methods.encodings.grid import inside_unit_box, trilinear
+from nvsbench.methods.rays import Rays
 
 # 2-point Gauss–Legendre on [-1, 1]: nodes ±1/√3, weights 1 — exact for polynomials of degree 3.
 GL_NODE = 1.0 / math.sqrt(3.0)
@@ -96,8 +96,9 @@ def _gl2(vertex_sigma, aabb, o, d, a, b, skip=None):
     return half.new_zeros(half.shape).index_put(keep, vals)
 
 
-def _cumulative(vertex_sigma: Tensor, aabb: Tensor, rays: Rays,
-                occupied=None) -> tuple[Tensor, Tensor]:
+def _cumulative(
+    vertex_sigma: Tensor, aabb: Tensor, rays: Rays, occupied=None
+) -> tuple[Tensor, Tensor]:
     """Crossings ``s`` ``[n, K]`` and Λ at them ``[n, K]`` (Λ(s_0 = 0) = 0).
 
     ``occupied`` (world points ``[..., 3]`` → bool), when given, must be False only where σ ≡ 0
@@ -146,7 +147,7 @@ class GridOpticalDepth:
         return self._at(self.vertex_sigma, self.s, self.cum, t.clamp_min(0.0))
 
     def _at(self, vertex_sigma, s, cum, t):
-        k = (torch.searchsorted(s, t.detach().contiguous(), right=True) - 1)
+        k = torch.searchsorted(s, t.detach().contiguous(), right=True) - 1
         k = k.clamp(0, s.shape[1] - 1)
         s_k = torch.gather(s, 1, k)
         o, d = self.rays.origins[:, None, :], self.rays.directions[:, None, :]

@@ -19,8 +19,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from methods.encodings.positional import PositionalEncoding
-from methods.fields.base import Field
+from nvsbench.methods.encodings.positional import PositionalEncoding
+from nvsbench.methods.fields.base import Field
 
 # trunc_exp (Instant-NGP / torch-ngp): exp in the forward pass, exp of the clamped input in the
 # backward pass, so one large pre-activation cannot blow up a gradient step.
@@ -104,7 +104,7 @@ class MLPTrunk(nn.Module):
             if (i - 1) in self.skips:
                 # [h, enc] @ W^T = h @ W_h^T + enc @ W_x^T: two accumulating products instead
                 # of a concatenated copy (and its split in the backward pass).
-                w_h, w_x = layer.weight[:, : self.width], layer.weight[:, self.width:]
+                w_h, w_x = layer.weight[:, : self.width], layer.weight[:, self.width :]
                 h = torch.addmm(torch.addmm(layer.bias, enc, w_x.T), h, w_h.T)
             else:
                 h = F.linear(h, layer.weight, layer.bias)
@@ -193,7 +193,7 @@ class NeRF(Field):
 
     def _heads_folded(self, h: Tensor, enc_d: Tensor) -> tuple[Tensor, Tensor]:
         w_c = self.color_hidden.weight
-        w_feat, w_dir = w_c[:, : self.width], w_c[:, self.width:]
+        w_feat, w_dir = w_c[:, : self.width], w_c[:, self.width :]
         sigma_raw = torch.mv(h, self.density_head.weight[0]) + self.density_head.bias
         b = torch.addmv(self.color_hidden.bias, w_feat, self.feature.bias)
         hidden = torch.addmm(torch.addmm(b, enc_d, w_dir.T), h, (w_feat @ self.feature.weight).T)

@@ -12,10 +12,10 @@ from collections.abc import Sequence
 import torch
 from torch import Tensor, nn
 
-from methods.encodings.positional import PositionalEncoding
-from methods.encodings.sh import sh_basis, sh_dim
-from methods.fields.base import Field
-from methods.fields.nerf import MLPTrunk, _flat, get_density_activation
+from nvsbench.methods.encodings.positional import PositionalEncoding
+from nvsbench.methods.encodings.sh import sh_basis, sh_dim
+from nvsbench.methods.fields.base import Field
+from nvsbench.methods.fields.nerf import MLPTrunk, _flat, get_density_activation
 
 N_COLOR_CHANNELS = 3
 

@@ -21,12 +21,16 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-from methods.encodings.hashgrid import HashGrid
-from methods.encodings.sh import sh_basis, sh_dim
-from methods.encodings.sparse_voxels import first_last_hit, points_to_cells, ray_lattice_segments
-from methods.fields.base import Field
-from methods.fields.nerf import trunc_exp
-from methods.rays import Rays
+from nvsbench.methods.encodings.hashgrid import HashGrid
+from nvsbench.methods.encodings.sh import sh_basis, sh_dim
+from nvsbench.methods.encodings.sparse_voxels import (
+    first_last_hit,
+    points_to_cells,
+    ray_lattice_segments,
+)
+from nvsbench.methods.fields.base import Field
+from nvsbench.methods.fields.nerf import trunc_exp
+from nvsbench.methods.rays import Rays
 
 # Reference marching steps across the box diagonal in the paper's occupancy threshold.
 OCCUPANCY_REF_STEPS = 1024
@@ -158,9 +162,7 @@ class NGP(Field):
             )
             self.density_net = _mlp(self.encoding.out_dim, hidden, 1, DENSITY_OUTPUTS)
             self.sh_degree = sh_degree
-            self.color_net = _mlp(
-                sh_dim(sh_degree) + DENSITY_OUTPUTS - 1, hidden, color_layers, 3
-            )
+            self.color_net = _mlp(sh_dim(sh_degree) + DENSITY_OUTPUTS - 1, hidden, color_layers, 3)
         self._activation = DENSITY_ACTIVATIONS[density_activation]
         diag = float((self.aabb[1] - self.aabb[0]).norm())
         threshold = occupancy_opacity * OCCUPANCY_REF_STEPS / diag

@@ -20,10 +20,10 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-from methods.encodings.positional import PositionalEncoding
-from methods.encodings.sparse_voxels import SparseVoxels
-from methods.fields.base import Field
-from methods.rays import Rays
+from nvsbench.methods.encodings.positional import PositionalEncoding
+from nvsbench.methods.encodings.sparse_voxels import SparseVoxels
+from nvsbench.methods.fields.base import Field
+from nvsbench.methods.rays import Rays
 
 # Points per density evaluation chunk while pruning (bounds memory at large voxel counts).
 PRUNE_CHUNK = 1 << 16

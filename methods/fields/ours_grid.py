@@ -26,7 +26,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from methods.encodings.grid import (
+from nvsbench.methods.encodings.grid import (
     VertexMask,
     as_resolution,
     channels_first,
@@ -42,9 +42,9 @@ from methods.encodings.grid import (
     upsample_grid,
     upsample_schedule,
 )
-from methods.encodings.sh import sh_basis, sh_dim
-from methods.fields.base import Field
-from methods.fields.grid_optical_depth import ExactGridOpticalDepth
+from nvsbench.methods.encodings.sh import sh_basis, sh_dim
+from nvsbench.methods.fields.base import Field
+from nvsbench.methods.fields.grid_optical_depth import ExactGridOpticalDepth
 
 
 class ColorMLP(nn.Module):

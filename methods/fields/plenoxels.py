@@ -32,7 +32,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from methods.encodings.grid import (
+from nvsbench.methods.encodings.grid import (
     VertexMask,
     as_resolution,
     channels_first,
@@ -45,10 +45,10 @@ from methods.encodings.grid import (
     upsample_grid,
     upsample_schedule,
 )
-from methods.encodings.sh import eval_sh, sh_basis, sh_dim
-from methods.fields.base import Field
-from methods.fields.grid_optical_depth import ExactGridOpticalDepth
-from methods.fields.ours_grid import check_points
+from nvsbench.methods.encodings.sh import eval_sh, sh_basis, sh_dim
+from nvsbench.methods.fields.base import Field
+from nvsbench.methods.fields.grid_optical_depth import ExactGridOpticalDepth
+from nvsbench.methods.fields.ours_grid import check_points
 
 
 def sampled_total_variation(flat: Tensor, resolution, voxel_mask: Tensor, n: int, generator):

@@ -11,10 +11,10 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-from methods.fields.base import Field
-from methods.integrators.inversion import invert_spline
-from methods.rays import Rays
-from scenes.volumes1d import (
+from nvsbench.methods.fields.base import Field
+from nvsbench.methods.integrators.inversion import invert_spline
+from nvsbench.methods.rays import Rays
+from nvsbench.scenes.volumes1d import (
     Profile1D,
     color_1d,
     density_1d,
@@ -35,8 +35,14 @@ class Volume1DField(Field):
             piecewise-quadratic Λ); False hides it so integrators fall back to bisection.
     """
 
-    def __init__(self, aabb=None, *, profile: Profile1D | str = "fog", dtype=torch.float64,
-                 closed_form_inverse: bool = True):
+    def __init__(
+        self,
+        aabb=None,
+        *,
+        profile: Profile1D | str = "fog",
+        dtype=torch.float64,
+        closed_form_inverse: bool = True,
+    ):
         if isinstance(profile, str):
             profile = load_profile(profile)
         if aabb is None:

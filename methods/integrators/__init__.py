@@ -7,10 +7,21 @@ integrators ``Quadrature``, ``Hierarchical``, ``OursTrapezoid``, ``OursUnbiased`
 ``OursHierarchical``, all with ``render(field, rays, near, far, *, train, generator)``.
 """
 
-from methods.integrators.base import Integrator, RenderOut
-from methods.integrators.hierarchical import Hierarchical
-from methods.integrators.opacity_inversion import OursHierarchical, OursTrapezoid, OursUnbiased
-from methods.integrators.quadrature import Quadrature
+from nvsbench.methods.integrators.base import Integrator, RenderOut
+from nvsbench.methods.integrators.hierarchical import Hierarchical
+from nvsbench.methods.integrators.opacity_inversion import (
+    OursHierarchical,
+    OursTrapezoid,
+    OursUnbiased,
+)
+from nvsbench.methods.integrators.quadrature import Quadrature
 
-__all__ = ["Integrator", "RenderOut", "Quadrature", "Hierarchical", "OursTrapezoid",
-           "OursUnbiased", "OursHierarchical"]
+__all__ = [
+    "Integrator",
+    "RenderOut",
+    "Quadrature",
+    "Hierarchical",
+    "OursTrapezoid",
+    "OursUnbiased",
+    "OursHierarchical",
+]

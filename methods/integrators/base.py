@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import torch
 from torch import Tensor
 
-from methods.rays import Rays
+from nvsbench.methods.rays import Rays
 
 
 @dataclass

@@ -9,7 +9,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from methods.integrators.sampling import stratified_levels
+from nvsbench.methods.integrators.sampling import stratified_levels
 
 
 def _check(y: Tensor, values: Tensor, extra: int, name: str) -> None:
@@ -65,15 +65,17 @@ def trapezoid_fractions(n_rays: int, n: int, *, dtype=None, device=None) -> Tens
     return f[None].expand(n_rays, n)
 
 
-def stratified_fractions(n_rays: int, n: int, *, jitter: bool, generator=None, dtype=None,
-                         device=None) -> tuple[Tensor, Tensor]:
+def stratified_fractions(
+    n_rays: int, n: int, *, jitter: bool, generator=None, dtype=None, device=None
+) -> tuple[Tensor, Tensor]:
     """``(edges [n_rays, n + 1], levels [n_rays, n])`` as fractions of y_max: edges i/n and one
     level per stratum (uniform when ``jitter``, the stratum centre otherwise)."""
     if n < 1:
         raise ValueError(f"the stratified estimator needs n >= 1 levels, got {n}")
     edges = torch.linspace(0.0, 1.0, n + 1, dtype=dtype, device=device)[None].expand(n_rays, -1)
-    levels = stratified_levels((n_rays, n), jitter=jitter, generator=generator, dtype=dtype,
-                               device=device)
+    levels = stratified_levels(
+        (n_rays, n), jitter=jitter, generator=generator, dtype=dtype, device=device
+    )
     return edges, levels
 
 

@@ -15,11 +15,11 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from methods.integrators.base import Integrator, RenderOut
-from methods.integrators.compositing import accumulate, render_weights, stratified_bins
-from methods.integrators.query import field_ray_bounds, query_field
-from methods.integrators.sampling import sample_pdf
-from methods.rays import Rays
+from nvsbench.methods.integrators.base import Integrator, RenderOut
+from nvsbench.methods.integrators.compositing import accumulate, render_weights, stratified_bins
+from nvsbench.methods.integrators.query import field_ray_bounds, query_field
+from nvsbench.methods.integrators.sampling import sample_pdf
+from nvsbench.methods.rays import Rays
 
 
 def midpoint_intervals(t: Tensor, near: Tensor, far: Tensor) -> Tensor:
@@ -49,9 +49,15 @@ class Hierarchical(Integrator):
 
     name = "hierarchical"
 
-    def __init__(self, n_coarse: int | None = None, n_fine: int | None = None, *,
-                 n_color: int | None = None, coarse_fraction: float = 1.0 / 3.0,
-                 min_coarse: int = 2):
+    def __init__(
+        self,
+        n_coarse: int | None = None,
+        n_fine: int | None = None,
+        *,
+        n_color: int | None = None,
+        coarse_fraction: float = 1.0 / 3.0,
+        min_coarse: int = 2,
+    ):
         if n_color is not None:
             if n_coarse is not None or n_fine is not None:
                 raise ValueError("hierarchical: give n_color or (n_coarse, n_fine), not both")
@@ -60,12 +66,21 @@ class Hierarchical(Integrator):
         if n_coarse is None or n_fine is None:
             raise ValueError("hierarchical: give n_color or both n_coarse and n_fine")
         if n_coarse < 1 or n_fine < 0:
-            raise ValueError(f"hierarchical: need n_coarse >= 1, n_fine >= 0; got "
-                             f"{n_coarse}, {n_fine}")
+            raise ValueError(
+                f"hierarchical: need n_coarse >= 1, n_fine >= 0; got {n_coarse}, {n_fine}"
+            )
         self.n_coarse, self.n_fine = int(n_coarse), int(n_fine)
 
-    def render(self, field, rays: Rays, near: Tensor, far: Tensor, *, train: bool,
-               generator: torch.Generator | None = None) -> RenderOut:
+    def render(
+        self,
+        field,
+        rays: Rays,
+        near: Tensor,
+        far: Tensor,
+        *,
+        train: bool,
+        generator: torch.Generator | None = None,
+    ) -> RenderOut:
         near, far = field_ray_bounds(field, rays, near, far)
         t0, t1, tc = stratified_bins(near, far, self.n_coarse, jitter=train, generator=generator)
         coarse = query_field(field, rays, tc)
@@ -79,7 +94,8 @@ class Hierarchical(Integrator):
             t_all, order = torch.sort(torch.cat([tc, tf], -1), -1)
             sigma = torch.cat([coarse.sigma, fine.sigma], -1).gather(-1, order)
             rgb = torch.cat([coarse.rgb, fine.rgb], -2).gather(
-                -2, order[..., None].expand(*order.shape, 3))
+                -2, order[..., None].expand(*order.shape, 3)
+            )
             density_evals += fine.density_evals
             color_evals += fine.color_evals
         else:

@@ -126,8 +126,11 @@ def invert_bisection(
             lam_b = torch.where(go_right, lam_b, lam)
         # Secant step inside the final bracket (Λ is smooth there unless at a kink).
         denom = lam_b - lam_a
-        w = torch.where(denom > 0, (tau - lam_a) / denom.clamp_min(torch.finfo(tau.dtype).tiny),
-                        torch.ones_like(tau))
+        w = torch.where(
+            denom > 0,
+            (tau - lam_a) / denom.clamp_min(torch.finfo(tau.dtype).tiny),
+            torch.ones_like(tau),
+        )
         t = a + (b - a) * w.clamp(0.0, 1.0)
     return t, n_iter + 1
 
@@ -234,8 +237,9 @@ def regularised_inverse_density(sigma: Tensor, floor: float = SIGMA_FLOOR) -> Te
     return torch.where(sigma >= floor, 1.0 / sigma.clamp_min(floor), sigma / (floor * floor))
 
 
-def attach_ift_gradient(t0: Tensor, lam_at_t0: Tensor, tau: Tensor, sigma_at_t0: Tensor,
-                        floor: float = SIGMA_FLOOR) -> Tensor:
+def attach_ift_gradient(
+    t0: Tensor, lam_at_t0: Tensor, tau: Tensor, sigma_at_t0: Tensor, floor: float = SIGMA_FLOOR
+) -> Tensor:
     """Return t0 (same value) carrying ∂t/∂Φ = -(∂Λ(t0; Φ)/∂Φ - ∂τ/∂Φ) / σ(t0).
 
     Args:

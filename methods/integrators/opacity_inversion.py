@@ -29,15 +29,15 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from methods.integrators.base import Integrator, RenderOut
-from methods.integrators.compositing import accumulate, render_weights
-from methods.integrators.estimators import (
+from nvsbench.methods.integrators.base import Integrator, RenderOut
+from nvsbench.methods.integrators.compositing import accumulate, render_weights
+from nvsbench.methods.integrators.estimators import (
     stratified_fractions,
     stratified_in_y,
     trapezoid_fractions,
     trapezoid_in_y,
 )
-from methods.integrators.inversion import (
+from nvsbench.methods.integrators.inversion import (
     BISECTION_TOL,
     SIGMA_FLOOR,
     attach_ift_gradient,
@@ -47,8 +47,8 @@ from methods.integrators.inversion import (
     spline_density,
     spline_optical_depth,
 )
-from methods.integrators.query import field_ray_bounds, query_field
-from methods.rays import Rays
+from nvsbench.methods.integrators.query import field_ray_bounds, query_field
+from nvsbench.methods.rays import Rays
 
 # Rays with y_max at or below this have no colour evaluated. Exactly 0: dropping rays with any
 # positive opacity would silently drop the gradient c·∂y_max/∂Φ that grows density from an
@@ -56,8 +56,14 @@ from methods.rays import Rays
 EMPTY_RAY_OPACITY = 0.0
 
 
-def spline_knots(near: Tensor, far: Tensor, k: int, *, jitter: bool = False,
-                 generator: torch.Generator | None = None) -> Tensor:
+def spline_knots(
+    near: Tensor,
+    far: Tensor,
+    k: int,
+    *,
+    jitter: bool = False,
+    generator: torch.Generator | None = None,
+) -> Tensor:
     """``k`` increasing knots ``[n_rays, k]`` from ``near`` to ``far`` (both ``[n_rays]``).
 
     Equally spaced; with ``jitter`` each interior knot is uniform in its own cell of width
@@ -76,8 +82,16 @@ def spline_knots(near: Tensor, far: Tensor, k: int, *, jitter: bool = False,
     return near[:, None] + (far - near)[:, None] * u
 
 
-def refine_knots(knots_t: Tensor, knots_sigma: Tensor, near: Tensor, far: Tensor, m: int, *,
-                 jitter: bool = False, generator: torch.Generator | None = None) -> Tensor:
+def refine_knots(
+    knots_t: Tensor,
+    knots_sigma: Tensor,
+    near: Tensor,
+    far: Tensor,
+    m: int,
+    *,
+    jitter: bool = False,
+    generator: torch.Generator | None = None,
+) -> Tensor:
     """``m`` more knot positions ``[n_rays, m]`` where a first density spline has its opacity.
 
     One position per stratum of equal opacity of the spline through (``knots_t``,
@@ -95,8 +109,9 @@ def refine_knots(knots_t: Tensor, knots_sigma: Tensor, near: Tensor, far: Tensor
     """
     with torch.no_grad():
         sigma = knots_sigma.detach()
-        _, levels = stratified_fractions(len(near), m, jitter=jitter, generator=generator,
-                                         dtype=near.dtype, device=near.device)
+        _, levels = stratified_fractions(
+            len(near), m, jitter=jitter, generator=generator, dtype=near.dtype, device=near.device
+        )
         lam_far = spline_optical_depth(knots_t, sigma, far[:, None])[:, 0]
         t = invert_spline(knots_t, sigma, levels_to_tau(levels, lam_far))
         t_uniform = near[:, None] + (far - near)[:, None] * levels
@@ -106,9 +121,7 @@ def refine_knots(knots_t: Tensor, knots_sigma: Tensor, near: Tensor, far: Tensor
 def _needs_grad(field, *tensors: Tensor) -> bool:
     if not torch.is_grad_enabled():
         return False
-    return any(p.requires_grad for p in field.parameters()) or any(
-        t.requires_grad for t in tensors
-    )
+    return any(p.requires_grad for p in field.parameters()) or any(t.requires_grad for t in tensors)
 
 
 class OpacitySource:
@@ -123,10 +136,20 @@ class OpacitySource:
             the spline then runs through all n_density + n_refine knots.
     """
 
-    def __init__(self, field, rays: Rays, near: Tensor, far: Tensor, *, n_density: int,
-                 use_exact: bool | None = None, bisection_tol: float = BISECTION_TOL,
-                 jitter: bool = False, generator: torch.Generator | None = None,
-                 n_refine: int = 0):
+    def __init__(
+        self,
+        field,
+        rays: Rays,
+        near: Tensor,
+        far: Tensor,
+        *,
+        n_density: int,
+        use_exact: bool | None = None,
+        bisection_tol: float = BISECTION_TOL,
+        jitter: bool = False,
+        generator: torch.Generator | None = None,
+        n_refine: int = 0,
+    ):
         if near.shape != (len(rays),) or far.shape != near.shape:
             raise ValueError(
                 f"near/far must be [n_rays={len(rays)}], got {tuple(near.shape)}, "
@@ -157,8 +180,9 @@ class OpacitySource:
             knots_sigma = s.sigma
             self.density_evals += s.density_evals
             if n_refine > 0:
-                t_ref = refine_knots(knots_t, knots_sigma, near, far, n_refine, jitter=jitter,
-                                     generator=generator)
+                t_ref = refine_knots(
+                    knots_t, knots_sigma, near, far, n_refine, jitter=jitter, generator=generator
+                )
                 s = query_field(field, rays, t_ref, color=False)
                 self.density_evals += s.density_evals
                 knots_t, order = torch.sort(torch.cat([knots_t, t_ref], -1), -1)
@@ -252,9 +276,15 @@ class OpacityInversion(Integrator):
 
     name = "opacity_inversion"
 
-    def __init__(self, n_samples: int = 16, n_density: int = 64, use_exact: bool | None = None,
-                 bisection_tol: float = BISECTION_TOL, knot_jitter: bool = True,
-                 n_refine: int = 0):
+    def __init__(
+        self,
+        n_samples: int = 16,
+        n_density: int = 64,
+        use_exact: bool | None = None,
+        bisection_tol: float = BISECTION_TOL,
+        knot_jitter: bool = True,
+        n_refine: int = 0,
+    ):
         if n_samples < 1:
             raise ValueError(f"{self.name}: n_samples must be >= 1, got {n_samples}")
         if n_refine < 0:
@@ -263,13 +293,29 @@ class OpacityInversion(Integrator):
         self.use_exact, self.bisection_tol = use_exact, bisection_tol
         self.knot_jitter = knot_jitter
 
-    def _source(self, field, rays, near, far, *, train: bool = False,
-                generator: torch.Generator | None = None) -> OpacitySource:
+    def _source(
+        self,
+        field,
+        rays,
+        near,
+        far,
+        *,
+        train: bool = False,
+        generator: torch.Generator | None = None,
+    ) -> OpacitySource:
         near, far = field_ray_bounds(field, rays, near, far)
-        return OpacitySource(field, rays, near, far, n_density=self.n_density,
-                             use_exact=self.use_exact, bisection_tol=self.bisection_tol,
-                             jitter=train and self.knot_jitter, generator=generator,
-                             n_refine=self.n_refine)
+        return OpacitySource(
+            field,
+            rays,
+            near,
+            far,
+            n_density=self.n_density,
+            use_exact=self.use_exact,
+            bisection_tol=self.bisection_tol,
+            jitter=train and self.knot_jitter,
+            generator=generator,
+            n_refine=self.n_refine,
+        )
 
     def _out(self, src: OpacitySource, rgb, depth, color_evals, rays, t, y) -> RenderOut:
         return RenderOut(
@@ -279,8 +325,12 @@ class OpacityInversion(Integrator):
             density_evals=src.density_evals + color_evals,
             color_evals=color_evals,
             n_rays=len(rays),
-            extras={"t": t, "y": y, "optical_depth_calls": src.optical_depth_calls,
-                    "exact_opacity": src.exact},
+            extras={
+                "t": t,
+                "y": y,
+                "optical_depth_calls": src.optical_depth_calls,
+                "exact_opacity": src.exact,
+            },
         )
 
 
@@ -299,18 +349,31 @@ class OursTrapezoid(OpacityInversion):
 
     name = "ours_trapezoid"
 
-    def __init__(self, n_samples: int = 16, n_density: int = 64, use_exact: bool | None = None,
-                 bisection_tol: float = BISECTION_TOL, knot_jitter: bool = True,
-                 n_refine: int = 0):
+    def __init__(
+        self,
+        n_samples: int = 16,
+        n_density: int = 64,
+        use_exact: bool | None = None,
+        bisection_tol: float = BISECTION_TOL,
+        knot_jitter: bool = True,
+        n_refine: int = 0,
+    ):
         if n_samples < 2:
             raise ValueError(f"ours_trapezoid: n_samples must be >= 2, got {n_samples}")
         super().__init__(n_samples, n_density, use_exact, bisection_tol, knot_jitter, n_refine)
 
-    def render(self, field, rays: Rays, near: Tensor, far: Tensor, *, train: bool,
-               generator: torch.Generator | None = None) -> RenderOut:
+    def render(
+        self,
+        field,
+        rays: Rays,
+        near: Tensor,
+        far: Tensor,
+        *,
+        train: bool,
+        generator: torch.Generator | None = None,
+    ) -> RenderOut:
         src = self._source(field, rays, near, far, train=train, generator=generator)
-        frac = trapezoid_fractions(len(rays), self.n_samples, dtype=near.dtype,
-                                   device=near.device)
+        frac = trapezoid_fractions(len(rays), self.n_samples, dtype=near.dtype, device=near.device)
         t = src.place(frac)
         y = frac * src.y_max[:, None]
         active = src.y_max > EMPTY_RAY_OPACITY
@@ -336,12 +399,25 @@ class OursUnbiased(OpacityInversion):
 
     name = "ours_unbiased"
 
-    def render(self, field, rays: Rays, near: Tensor, far: Tensor, *, train: bool,
-               generator: torch.Generator | None = None) -> RenderOut:
+    def render(
+        self,
+        field,
+        rays: Rays,
+        near: Tensor,
+        far: Tensor,
+        *,
+        train: bool,
+        generator: torch.Generator | None = None,
+    ) -> RenderOut:
         src = self._source(field, rays, near, far, train=train, generator=generator)
-        edges, levels = stratified_fractions(len(rays), self.n_samples, jitter=train,
-                                             generator=generator, dtype=near.dtype,
-                                             device=near.device)
+        edges, levels = stratified_fractions(
+            len(rays),
+            self.n_samples,
+            jitter=train,
+            generator=generator,
+            dtype=near.dtype,
+            device=near.device,
+        )
         t = src.place(levels)
         y_edges = edges * src.y_max[:, None]
         active = src.y_max > EMPTY_RAY_OPACITY
@@ -374,32 +450,66 @@ class OursHierarchical(OpacityInversion):
 
     name = "ours_hierarchical"
 
-    def __init__(self, n_samples: int = 32, n_density: int = 64,
-                 bisection_tol: float = BISECTION_TOL, knot_jitter: bool = True,
-                 n_refine: int = 0):
-        super().__init__(n_samples, n_density, use_exact=False, bisection_tol=bisection_tol,
-                         knot_jitter=knot_jitter, n_refine=n_refine)
+    def __init__(
+        self,
+        n_samples: int = 32,
+        n_density: int = 64,
+        bisection_tol: float = BISECTION_TOL,
+        knot_jitter: bool = True,
+        n_refine: int = 0,
+    ):
+        super().__init__(
+            n_samples,
+            n_density,
+            use_exact=False,
+            bisection_tol=bisection_tol,
+            knot_jitter=knot_jitter,
+            n_refine=n_refine,
+        )
 
-    def render(self, field, rays: Rays, near: Tensor, far: Tensor, *, train: bool,
-               generator: torch.Generator | None = None) -> RenderOut:
+    def render(
+        self,
+        field,
+        rays: Rays,
+        near: Tensor,
+        far: Tensor,
+        *,
+        train: bool,
+        generator: torch.Generator | None = None,
+    ) -> RenderOut:
         src = self._source(field, rays, near, far, train=train, generator=generator)
         n = self.n_samples
-        edges, levels = stratified_fractions(len(rays), n, jitter=train, generator=generator,
-                                             dtype=near.dtype, device=near.device)
+        edges, levels = stratified_fractions(
+            len(rays), n, jitter=train, generator=generator, dtype=near.dtype, device=near.device
+        )
         t_all = src.place(torch.cat([edges, levels], -1))
         t_edges, t = t_all[:, : n + 1], t_all[:, n + 1 :]
         active = src.y_max > EMPTY_RAY_OPACITY
         sigma, rgb, evals = _colour_at(field, rays, t, active)
         tau_edges = levels_to_tau(edges, src.lam_far)
         sigma_coarse = spline_density(src.knots_t, src.knots_sigma, t).clamp_min(SIGMA_FLOOR)
-        deltas = torch.minimum((tau_edges[:, 1:] - tau_edges[:, :-1]) / sigma_coarse,
-                               t_edges[:, 1:] - t_edges[:, :-1])
+        deltas = torch.minimum(
+            (tau_edges[:, 1:] - tau_edges[:, :-1]) / sigma_coarse, t_edges[:, 1:] - t_edges[:, :-1]
+        )
         weights, _, _ = render_weights(sigma, deltas)
-        out = self._out(src, accumulate(weights, rgb), accumulate(weights, t[..., None])[:, 0],
-                        evals, rays, t, levels * src.y_max[:, None])
+        out = self._out(
+            src,
+            accumulate(weights, rgb),
+            accumulate(weights, t[..., None])[:, 0],
+            evals,
+            rays,
+            t,
+            levels * src.y_max[:, None],
+        )
         out.opacity = accumulate(weights)
-        out.extras.update({"t_edges": t_edges, "weights": weights, "knots_t": src.knots_t,
-                           "coarse_opacity": src.y_max})
+        out.extras.update(
+            {
+                "t_edges": t_edges,
+                "weights": weights,
+                "knots_t": src.knots_t,
+                "coarse_opacity": src.y_max,
+            }
+        )
         return out
 
 

@@ -5,10 +5,10 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from methods.integrators.base import Integrator, RenderOut
-from methods.integrators.compositing import accumulate, render_weights, stratified_bins
-from methods.integrators.query import field_ray_bounds, query_field
-from methods.rays import Rays
+from nvsbench.methods.integrators.base import Integrator, RenderOut
+from nvsbench.methods.integrators.compositing import accumulate, render_weights, stratified_bins
+from nvsbench.methods.integrators.query import field_ray_bounds, query_field
+from nvsbench.methods.rays import Rays
 
 
 class Quadrature(Integrator):

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 from torch import Tensor
 
-from methods.rays import Rays
+from nvsbench.methods.rays import Rays
 
 
 @dataclass
@@ -70,7 +70,6 @@ def query_field(field, rays: Rays, t: Tensor, *, color: bool = True) -> FieldSam
     if rgb is not None:
         rgb = rgb.reshape(*shape, 3)
     return FieldSamples(sigma, rgb, n_eval, n_eval if color else 0)
-
 
 
 __all__ = ["FieldSamples", "query_field"]

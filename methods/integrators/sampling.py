@@ -16,8 +16,9 @@ from torch import Tensor
 EMPTY_WEIGHT_TOTAL = 1e-12
 
 
-def stratified_levels(shape: tuple[int, int], *, jitter: bool, generator=None, dtype=None,
-                      device=None) -> Tensor:
+def stratified_levels(
+    shape: tuple[int, int], *, jitter: bool, generator=None, dtype=None, device=None
+) -> Tensor:
     """Levels ``[n_rays, n]`` in (0, 1): one per stratum [j/n, (j+1)/n), jittered or centred."""
     n_rays, n = shape
     j = torch.arange(n, dtype=dtype, device=device)
@@ -28,8 +29,14 @@ def stratified_levels(shape: tuple[int, int], *, jitter: bool, generator=None, d
     return (j + r) / n
 
 
-def sample_pdf(edges: Tensor, weights: Tensor, n_samples: int, *, jitter: bool,
-               generator: torch.Generator | None = None) -> Tensor:
+def sample_pdf(
+    edges: Tensor,
+    weights: Tensor,
+    n_samples: int,
+    *,
+    jitter: bool,
+    generator: torch.Generator | None = None,
+) -> Tensor:
     """Draw ``n_samples`` sorted samples per ray from a piecewise-constant pdf (no gradient).
 
     Args:
@@ -46,8 +53,11 @@ def sample_pdf(edges: Tensor, weights: Tensor, n_samples: int, *, jitter: bool,
         >>> sample_pdf(e, w, 2, jitter=False)      # all mass in the second bin
         tensor([[1.2500, 1.7500]])
     """
-    if edges.ndim != 2 or weights.ndim != 2 or edges.shape != (weights.shape[0],
-                                                                weights.shape[1] + 1):
+    if (
+        edges.ndim != 2
+        or weights.ndim != 2
+        or edges.shape != (weights.shape[0], weights.shape[1] + 1)
+    ):
         raise ValueError(
             f"edges must be [n_rays, n_bins + 1] and weights [n_rays, n_bins]; got "
             f"{tuple(edges.shape)}, {tuple(weights.shape)}"
@@ -62,8 +72,13 @@ def sample_pdf(edges: Tensor, weights: Tensor, n_samples: int, *, jitter: bool,
         cdf = torch.cumsum(w, -1) / w.sum(-1, keepdim=True)
         cdf = torch.cat([torch.zeros_like(cdf[:, :1]), cdf], -1)
         cdf[:, -1] = 1.0
-        u = stratified_levels((w.shape[0], n_samples), jitter=jitter, generator=generator,
-                              dtype=w.dtype, device=w.device)
+        u = stratified_levels(
+            (w.shape[0], n_samples),
+            jitter=jitter,
+            generator=generator,
+            dtype=w.dtype,
+            device=w.device,
+        )
         # Bin i with cdf_i <= u < cdf_{i+1}; zero-mass bins are never chosen (right=True).
         i = torch.searchsorted(cdf.contiguous(), u.contiguous(), right=True) - 1
         i = i.clamp(0, w.shape[-1] - 1)

@@ -1,6 +1,6 @@
 """Training and evaluation data as rays: one place that turns a dataset split into rays.
 
-The background rule of the evaluation protocol (DESIGN §3) lives here: images hold straight
+The background rule of the evaluation protocol (docs/design.md §3) lives here: images hold straight
 alpha and are composited on white as ``rgb * a + (1 - a)``; the rendered colour of a ray is
 composited the same way, ``rgb + (1 - opacity)``, because integrators return colour that is
 already weighted by opacity.

@@ -1,9 +1,9 @@
 """Image metrics and the evaluation protocol they belong to.
 
-The protocol (DESIGN §3) is named and versioned in :data:`PROTOCOL`, and every result records
-it: images are composited on white as ``rgb·a + (1 − a)``, clamped to [0, 1] and quantised to
-uint8 exactly as they are saved to PNG (:func:`quantize_uint8`), then compared on [0, 1] with
-PSNR and SSIM. Recomputing the metrics from saved PNGs gives the recorded numbers.
+The protocol (docs/design.md §3) is named and versioned in :data:`PROTOCOL`, and every result
+records it: images are composited on white as ``rgb·a + (1 − a)``, clamped to [0, 1] and
+quantised to uint8 exactly as they are saved to PNG (:func:`quantize_uint8`), then compared on
+[0, 1] with PSNR and SSIM. Recomputing the metrics from saved PNGs gives the recorded numbers.
 
 SSIM is scikit-image's ``structural_similarity`` with Wang et al.'s Gaussian window
 (:data:`SSIM_KWARGS`); :func:`ssim_reference` is an independent textbook implementation that the

@@ -1,4 +1,4 @@
-"""``nvs-oned``: the 1D integrator study on fog / wall / glass (DESIGN §1, §5, §8).
+"""``nvs-oned``: the 1D integrator study on fog / wall / glass (docs/design.md §1, §5, §8).
 
     nvs-oned out=reports                      # reports/oned.csv, oned.md, oned_*.png
     nvs-oned out=DIR n_values=[8,32] seeds=5

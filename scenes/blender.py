@@ -1,6 +1,6 @@
 """Read and write datasets in the NeRF Blender format (NeRF-synthetic layout).
 
-Layout (DESIGN §3)::
+Layout (docs/design.md §3)::
 
     root/
       transforms_train.json   {"camera_angle_x": fov_x, "frames": [{"file_path": "./train/r_0",

@@ -1,4 +1,4 @@
-"""1D volumes along one ray: fog, wall and glass profiles with exact integrals (DESIGN §5).
+"""1D volumes along one ray: fog, wall and glass profiles with exact integrals (docs/design.md §5).
 
 A profile is data (``configs/volume1d/<name>.yaml``): increasing knots ``t`` on
 ``[t_near, t_far] = [t[0], t[-1]]``, densities ``sigma`` (σ_k ≥ 0) and colours ``rgb`` per knot.

@@ -7,11 +7,11 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from nvsbench.methods.encodings.grid import inverse_softplus
 from nvsbench.methods.fields.dvgo import DVGO, DVGOVertexDensity, density_shift
 from nvsbench.methods.fields.grid_optical_depth import simpson_optical_depth
 from nvsbench.methods.fields.ours_grid import OursGrid
 from nvsbench.methods.fields.plenoxels import Plenoxels
+from nvsbench.methods.numerics.activations import inverse_softplus
 from nvsbench.methods.rays import Rays
 from nvsbench.scenes.cameras import ray_aabb
 
@@ -369,8 +369,9 @@ def test_overfit_lego_brick(name, lego_brick_32, one_thread):
 
 
 def test_sampled_tv_equals_full_tv_when_every_voxel_is_alike():
-    from nvsbench.methods.encodings.grid import channels_first, total_variation
+    from nvsbench.methods.encodings.total_variation import total_variation
     from nvsbench.methods.fields.plenoxels import sampled_total_variation
+    from nvsbench.methods.numerics.interpolation import channels_first
 
     res = (5, 6, 7)
     axes = [torch.linspace(0, 1, r, dtype=torch.float64) for r in res]

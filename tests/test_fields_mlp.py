@@ -17,14 +17,14 @@ from nvsbench.methods.fields.fourier import (
     integral_cos,
     sinc,
 )
-from nvsbench.methods.fields.nerf import (
+from nvsbench.methods.fields.nerf import NeRF
+from nvsbench.methods.fields.nerf_sh import NeRFSH
+from nvsbench.methods.networks import MLPTrunk
+from nvsbench.methods.numerics.activations import (
     DENSITY_ACTIVATIONS,
     TRUNC_EXP_GRAD_CLAMP,
-    MLPTrunk,
-    NeRF,
     trunc_exp,
 )
-from nvsbench.methods.fields.nerf_sh import NeRFSH
 from nvsbench.methods.rays import Rays
 
 AABB = [[-1.0, -1.5, -0.5], [1.0, 0.5, 1.5]]  # deliberately not the unit cube

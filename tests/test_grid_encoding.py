@@ -3,17 +3,19 @@
 import pytest
 import torch
 
-from nvsbench.methods.encodings.grid import (
-    DenseGrid,
-    inverse_softplus,
-    is_nested,
+from nvsbench.methods.encodings.dense_grid import DenseGrid
+from nvsbench.methods.encodings.total_variation import total_variation
+from nvsbench.methods.encodings.vertex_mask import (
     lookup_voxels,
-    total_variation,
+    vertex_mask_from_voxels,
+    voxel_mask_from_vertices,
+)
+from nvsbench.methods.numerics.activations import inverse_softplus
+from nvsbench.methods.numerics.interpolation import (
+    is_nested,
     trilinear,
     trilinear_reference,
     upsample_grid,
-    vertex_mask_from_voxels,
-    voxel_mask_from_vertices,
 )
 
 
@@ -134,7 +136,7 @@ def test_total_variation_hand_computed():
 
 
 def test_gather_interpolate_gradcheck():
-    from nvsbench.methods.encodings.grid import corner_indices_weights, gather_interpolate
+    from nvsbench.methods.numerics.interpolation import corner_indices_weights, gather_interpolate
 
     g = torch.Generator().manual_seed(4)
     flat = torch.randn(3 * 4 * 3, 2, dtype=torch.float64, generator=g, requires_grad=True)
@@ -148,7 +150,7 @@ def test_gather_interpolate_gradcheck():
 
 
 def test_vertex_mask_occupied_matches_lookup_and_upsample():
-    from nvsbench.methods.encodings.grid import VertexMask
+    from nvsbench.methods.encodings.vertex_mask import VertexMask
 
     m = VertexMask((5, 4, 6))
     g = torch.Generator().manual_seed(5)
@@ -166,7 +168,7 @@ def test_vertex_mask_occupied_matches_lookup_and_upsample():
 
 
 def test_vertex_mask_state_dict_roundtrip_refreshes_caches():
-    from nvsbench.methods.encodings.grid import VertexMask
+    from nvsbench.methods.encodings.vertex_mask import VertexMask
 
     a = VertexMask(4)
     vm = torch.zeros(4, 4, 4, dtype=torch.bool)

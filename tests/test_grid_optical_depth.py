@@ -5,11 +5,10 @@ import torch
 
 from nvsbench.methods.fields.grid_optical_depth import (
     grid_optical_depth,
-    grid_sigma,
     invert_grid_optical_depth,
     simpson_optical_depth,
-    voxel_crossings,
 )
+from nvsbench.methods.numerics.voxel_crossing import grid_sigma, voxel_crossings
 from nvsbench.methods.rays import Rays
 from nvsbench.scenes.cameras import ray_aabb
 

@@ -12,16 +12,10 @@ from nvsbench.methods.fields.volume1d import Volume1DField
 from nvsbench.methods.integrators.compositing import render_weights
 from nvsbench.methods.integrators.estimators import stratified_in_y, trapezoid_in_y
 from nvsbench.methods.integrators.hierarchical import midpoint_intervals
-from nvsbench.methods.integrators.inversion import (
-    SIGMA_FLOOR,
-    attach_ift_gradient,
-    invert_bisection,
-    invert_spline,
-    levels_to_tau,
-    spline_density,
-    spline_optical_depth,
-)
+from nvsbench.methods.integrators.inversion import SIGMA_FLOOR, attach_ift_gradient, levels_to_tau
 from nvsbench.methods.integrators.sampling import sample_pdf
+from nvsbench.methods.numerics.bisection import invert_bisection
+from nvsbench.methods.numerics.spline import invert_spline, spline_density, spline_optical_depth
 from nvsbench.scenes.volumes1d import PROFILES, opacity_1d
 
 F64 = torch.float64

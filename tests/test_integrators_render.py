@@ -11,7 +11,7 @@ from hydra.utils import instantiate
 from omegaconf import OmegaConf
 from torch import nn
 
-from nvsbench.methods.fields.base import Field
+from nvsbench.methods.fields.base import ClosedFormRayOpticalDepth, Field
 from nvsbench.methods.fields.volume1d import Volume1DField
 from nvsbench.methods.integrators.base import Integrator, RenderOut
 from nvsbench.methods.integrators.compositing import accumulate, render_weights
@@ -225,7 +225,8 @@ class TinyBump(Field):
 
 
 class TinyBumpExact(TinyBump):
-    """The same field with its exact optical depth (polynomial in t inside the ball)."""
+    """The same field with its exact optical depth (polynomial in t inside the ball): the
+    ExactOpticalDepth capability, inverted by bisection."""
 
     def optical_depth(self, rays, t):
         oc = rays.origins - self.centre
@@ -241,6 +242,10 @@ class TinyBumpExact(TinyBump):
             return a * a * u - 2 * a * u**3 / (3 * r2) + u**5 / (5 * r2 * r2)
 
         return self.amplitude * (prim(t + b[:, None]) - prim(b[:, None].expand_as(t)))
+
+    def optical_depth_along(self, rays):
+        # no closed-form inverse: the integrators' inversion is bisection on this Λ
+        return ClosedFormRayOpticalDepth(self, rays, closed_form_inverse=False)
 
 
 class TinyBumpOccupied(TinyBumpExact):
@@ -375,8 +380,8 @@ def test_knot_jitter_changes_training_renders_only():
 
 
 def test_refined_knots_sit_at_opacity_strata_of_the_first_spline():
-    from nvsbench.methods.integrators.inversion import spline_optical_depth
     from nvsbench.methods.integrators.opacity_inversion import refine_knots, spline_knots
+    from nvsbench.methods.numerics.spline import spline_optical_depth
 
     near, far = torch.tensor([0.0, 0.0], dtype=F64), torch.tensor([4.0, 4.0], dtype=F64)
     kt = spline_knots(near, far, 5)

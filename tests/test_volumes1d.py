@@ -9,6 +9,7 @@ import pytest
 import torch
 from scipy.integrate import quad
 
+from nvsbench.methods.fields.base import ExactOpticalDepth
 from nvsbench.methods.fields.volume1d import Volume1DField
 from nvsbench.scenes.volumes1d import (
     PROFILES,
@@ -199,6 +200,13 @@ def test_field_matches_profile(name):
     assert torch.allclose(field.optical_depth(rays, t_inv).detach(), tau, atol=1e-12)
 
 
-def test_field_without_closed_form_inverse_hides_it():
+def test_field_without_closed_form_inverse_inverts_by_bisection():
+    """closed_form_inverse=False keeps the capability and swaps the solver: the same t."""
+    closed = Volume1DField(profile="wall")
     field = Volume1DField(profile="wall", closed_form_inverse=False)
-    assert not callable(getattr(field, "invert_optical_depth", None))
+    assert isinstance(field, ExactOpticalDepth)
+    rays, near, far = field.canonical_rays(2)
+    tau = torch.tensor([[0.1, 1.0, 3.0], [0.0, 0.5, 2.0]], dtype=torch.float64)
+    t_bis = field.optical_depth_along(rays).invert(tau, near, far)
+    t_cf = closed.optical_depth_along(rays).invert(tau, near, far)
+    torch.testing.assert_close(t_bis, t_cf, atol=1e-8, rtol=0)

@@ -1,13 +1,56 @@
-"""The field interface every representation implements (DESIGN §4).
+"""The field interface every representation implements, and the capabilities a field may have
+(docs/design.md §4).
 
 A field maps points (and view directions) to density and colour. It never renders: the
 integrators in :mod:`methods.integrators` call it, and know nothing about which field it is.
+What an integrator may ask of a field beyond density and colour is explicit:
+
+* :class:`Field` declares ``ray_bounds`` and ``occupied`` with defaults that claim nothing
+  (the whole ``[near, far]``, no point known to be empty); fields with empty-space knowledge
+  override them.
+* :class:`ExactOpticalDepth` is a runtime-checkable protocol: a field whose density integrates
+  in closed form along a ray gives Λ along rays and its inverse through
+  ``optical_depth_along(rays) -> RayOpticalDepth``. Integrators test ``isinstance(field,
+  ExactOpticalDepth)`` once per render, when they choose how to build opacity.
 """
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
+from typing import Protocol, runtime_checkable
+
 import torch
 from torch import Tensor, nn
+
+from nvsbench.methods.numerics.bisection import invert_bisection
+from nvsbench.methods.rays import Rays
+
+
+class CapabilityError(TypeError):
+    """An integrator needs a capability the field does not have; the message names the field
+    class, the integrator and the capability."""
+
+    def __init__(self, field, integrator: str, capability: str, fix: str = ""):
+        msg = (
+            f"integrator {integrator!r} needs a field with {capability}; "
+            f"{type(field).__name__} does not implement it"
+        )
+        super().__init__(msg + (f" ({fix})" if fix else ""))
+        self.field_class = type(field).__name__
+        self.integrator = integrator
+        self.capability = capability
+
+
+def check_points(x: Tensor, name: str = "x") -> None:
+    """Raise a ``ValueError`` naming ``name`` unless ``x`` is ``[..., 3]``."""
+    if x.shape[-1] != 3:
+        raise ValueError(f"{name} must be [..., 3] points, got {tuple(x.shape)}")
+
+
+def flat_points(x: Tensor, name: str = "x") -> Tensor:
+    """``x`` ``[..., 3]`` checked and flattened to ``[n, 3]``."""
+    check_points(x, name)
+    return x.reshape(-1, 3)
 
 
 class Field(nn.Module):
@@ -18,12 +61,11 @@ class Field(nn.Module):
         ``forward(x: [..., 3], d: [..., 3]) -> (sigma [...], rgb [..., 3])`` (rgb in [0, 1],
         ``d`` unit view directions).
 
-    Optional, discovered with ``hasattr`` by the integrators:
-        ``optical_depth(rays: Rays, t: [n_rays, n]) -> [n_rays, n]``: the exact integral
-        Λ(t) = ∫_0^t σ(o + s·d) ds from the ray origin, monotone in ``t`` and differentiable in
-        the field's parameters. Opacity-inversion integrators then use exact opacity.
-        ``occupied(x: [..., 3]) -> bool [...]``: False only where the field guarantees σ = 0
-        (empty-space skipping: the integrator does not evaluate the field there).
+    Declared here with defaults that claim nothing, overridden by fields that know more:
+        :meth:`ray_bounds` (the occupied part of each ray) and :meth:`occupied` (points where
+        σ is guaranteed 0). Integrators call both on every field.
+
+    Optional capability (a protocol, checked with ``isinstance``): :class:`ExactOpticalDepth`.
 
     Training hooks the harness calls (defaults do nothing):
         ``regularizer() -> Tensor | None`` added to the loss each step;
@@ -50,6 +92,23 @@ class Field(nn.Module):
     def forward(self, x: Tensor, d: Tensor) -> tuple[Tensor, Tensor]:
         raise NotImplementedError
 
+    def ray_bounds(self, rays: Rays, near: Tensor, far: Tensor) -> tuple[Tensor, Tensor]:
+        """``[near, far]`` (each ``[n_rays]``) tightened to where σ can be non-zero.
+
+        Default: unchanged. Fields with a sparse occupied set (voxels, an occupancy grid)
+        return tighter bounds; a ray that crosses nothing comes back with ``near == far``
+        (zero weight). Integrators call this first, so samples go only where matter can be.
+        """
+        return near, far
+
+    def occupied(self, x: Tensor) -> Tensor | None:
+        """Bool ``[...]`` for points ``x`` ``[..., 3]``: False only where σ = 0 is guaranteed
+        (the integrator then does not evaluate the field there), or None.
+
+        Default: None, no point is known to be empty (every point is evaluated).
+        """
+        return None
+
     def regularizer(self) -> Tensor | None:
         return None
 
@@ -62,3 +121,92 @@ class Field(nn.Module):
     def normalize(self, x: Tensor) -> Tensor:
         """Map world points to [0, 1]^3 of the field's box."""
         return (x - self.aabb[0]) / (self.aabb[1] - self.aabb[0])
+
+
+class RayOpticalDepth(ABC):
+    """Exact optical depth along a fixed batch of rays, and its inverse.
+
+    Built once per render by :meth:`ExactOpticalDepth.optical_depth_along` (a field may build
+    per-ray structure here, e.g. grid crossings), then queried several times: at the ray ends,
+    at the samples, and inverted. Subclasses implement :meth:`__call__`; :meth:`invert` is
+    bisection on it unless a subclass has a closed form.
+    """
+
+    def __init__(self, rays: Rays):
+        self.rays = rays
+
+    @abstractmethod
+    def __call__(self, t: Tensor) -> Tensor:
+        """Λ(t) = ∫_0^t σ(o + s d) ds from each ray's origin, ``t`` ``[n_rays, n]`` →
+        ``[n_rays, n]``, non-decreasing in ``t`` and differentiable in the field's
+        parameters."""
+
+    def invert(self, tau: Tensor, near: Tensor, far: Tensor) -> Tensor:
+        """``t`` ``[n_rays, m]`` in ``[near, far]`` with Λ(t) - Λ(near) = τ (no gradient;
+        the generalised inverse of :mod:`methods.numerics.bisection` on flat stretches).
+
+        Args:
+            tau: ``[n_rays, m]`` targets ≥ 0, measured from ``near``.
+            near, far: ``[n_rays]``.
+
+        Default: bisection on :meth:`__call__` (:func:`~methods.numerics.bisection.
+        invert_bisection`, at its default tolerance).
+        """
+        with torch.no_grad():
+            lam_near = self(near[:, None]).detach()
+
+            def depth(t):
+                return self(t) - lam_near
+
+            t, _ = invert_bisection(depth, tau.detach(), near, far)
+        return t
+
+
+class ClosedFormRayOpticalDepth(RayOpticalDepth):
+    """A :class:`RayOpticalDepth` for a field whose Λ is a function of ``(rays, t)`` with no
+    per-ray structure: ``field.optical_depth(rays, t)``, inverted by
+    ``field.invert_optical_depth(rays, tau, near, far)`` when ``closed_form_inverse`` else by
+    bisection."""
+
+    def __init__(self, field, rays: Rays, *, closed_form_inverse: bool = True):
+        super().__init__(rays)
+        self.field, self.closed_form_inverse = field, closed_form_inverse
+
+    def __call__(self, t: Tensor) -> Tensor:
+        return self.field.optical_depth(self.rays, t)
+
+    def invert(self, tau: Tensor, near: Tensor, far: Tensor) -> Tensor:
+        if not self.closed_form_inverse:
+            return super().invert(tau, near, far)
+        with torch.no_grad():
+            return self.field.invert_optical_depth(self.rays, tau.detach(), near, far).detach()
+
+
+@runtime_checkable
+class ExactOpticalDepth(Protocol):
+    """Capability: Λ along rays in closed form, and its inverse.
+
+    ``optical_depth(rays, t) -> [n_rays, n]``: Λ(t) = ∫_0^t σ(o + s d) ds from each ray's
+    origin, monotone in ``t`` and differentiable in the field's parameters;
+    ``optical_depth_along(rays) -> RayOpticalDepth``: the same along fixed rays, built once for
+    several queries, with ``invert(tau, near, far)``.
+
+    Implemented by the grid fields (ours_grid, Plenoxels, DVGO with vertex densities), the
+    Fourier-feature field and the 1D field. The opacity-inversion integrators use it for exact
+    opacity when the field has it (``isinstance(field, ExactOpticalDepth)``).
+    """
+
+    def optical_depth(self, rays: Rays, t: Tensor) -> Tensor: ...
+
+    def optical_depth_along(self, rays: Rays) -> RayOpticalDepth: ...
+
+
+__all__ = [
+    "CapabilityError",
+    "ClosedFormRayOpticalDepth",
+    "ExactOpticalDepth",
+    "Field",
+    "RayOpticalDepth",
+    "check_points",
+    "flat_points",
+]

@@ -39,23 +39,24 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from nvsbench.methods.encodings.grid import (
+from nvsbench.methods.encodings.vertex_mask import (
     VertexMask,
+    dilate_vertex_mask,
+    vertex_mask_from_voxels,
+)
+from nvsbench.methods.fields.grid_base import GridField
+from nvsbench.methods.fields.grid_optical_depth import ExactGridOpticalDepth
+from nvsbench.methods.fields.schedule import events_at
+from nvsbench.methods.networks import ColorMLP
+from nvsbench.methods.numerics.activations import inverse_softplus
+from nvsbench.methods.numerics.interpolation import (
     as_resolution,
     channels_first,
     channels_last,
-    corner_indices_weights,
-    dilate_vertex_mask,
-    events_at,
     gather_interpolate,
     inside_unit_box,
-    inverse_softplus,
     upsample_grid,
-    vertex_mask_from_voxels,
 )
-from nvsbench.methods.fields.base import Field
-from nvsbench.methods.fields.grid_optical_depth import ExactGridOpticalDepth
-from nvsbench.methods.fields.ours_grid import ColorMLP, check_points
 
 
 def density_shift(alpha_init: float, voxel: float) -> float:
@@ -66,7 +67,7 @@ def density_shift(alpha_init: float, voxel: float) -> float:
     return math.log(math.expm1(-math.log1p(-alpha_init) / voxel))
 
 
-class DVGO(Field):
+class DVGO(GridField):
     """Coarse (density + RGB grids) then fine (density + feature grids + MLP) in one run.
 
     Args:
@@ -153,10 +154,14 @@ class DVGO(Field):
     def fine(self) -> bool:
         return bool(self.stage.item() == 1)
 
+    @property
+    def resolution(self) -> tuple[int, int, int]:
+        """Vertices per axis of the current stage's grids."""
+        return tuple((self.fine_density if self.fine else self.coarse_density).shape[1:])
+
     # ----------------------------------------------------------------------------- field
     def _vertex_sigma(self, raw: Tensor, shift: float, mask: VertexMask) -> Tensor:
-        v = F.softplus(raw[0] + shift)
-        return v if mask.all_on else v * mask.vertex.to(v.dtype)
+        return mask.masked(F.softplus(raw[0] + shift))
 
     def _sigma(self, u: Tensor, idx: Tensor, w: Tensor, fine: bool) -> Tensor:
         raw = self.fine_density if fine else self.coarse_density
@@ -165,11 +170,11 @@ class DVGO(Field):
         keep = self.coarse_mask.occupied(u) if fine else inside_unit_box(u)
         return sigma * keep.to(sigma.dtype)
 
-    def _eval(self, x: Tensor, d: Tensor | None):
-        u = self.normalize(x)
+    def evaluate(self, x: Tensor, d: Tensor | None):
+        """σ ``[n]`` and, with ``d``, rgb ``[n, 3]`` of the current stage (0 outside the box
+        and, in the fine stage, outside the coarse occupancy)."""
         fine = self.fine
-        res = tuple(self.fine_density.shape[1:]) if fine else tuple(self.coarse_density.shape[1:])
-        idx, w = corner_indices_weights(u, res)
+        u, idx, w = self.corners(x)
         sigma = self._sigma(u, idx, w, fine)
         if d is None:
             return sigma, None
@@ -179,36 +184,21 @@ class DVGO(Field):
         flat = self.fine_features.reshape(-1, self.fine_features.shape[-1])
         return sigma, self.color(gather_interpolate(flat, idx, w), d)
 
-    def density(self, x: Tensor) -> Tensor:
-        """``x`` ``[..., 3]`` → σ ``[...]`` of the current stage (0 outside the box / mask)."""
-        check_points(x)
-        return self._eval(x.reshape(-1, 3), None)[0].reshape(x.shape[:-1])
-
-    def forward(self, x: Tensor, d: Tensor) -> tuple[Tensor, Tensor]:
-        """``x, d`` ``[..., 3]`` → ``(σ [...], rgb [..., 3])`` of the current stage."""
-        check_points(x)
-        check_points(d, "d")
-        sigma, rgb = self._eval(x.reshape(-1, 3), d.reshape(-1, 3))
-        return sigma.reshape(x.shape[:-1]), rgb.reshape(*x.shape[:-1], 3)
-
     def occupied(self, x: Tensor) -> Tensor:
         """Coarse stage: inside the box. Fine stage: in a coarse-occupied voxel."""
         return self.coarse_mask.occupied(self.normalize(x))
 
     # ----------------------------------------------------------------------------- training
     def param_groups(self, lr: float) -> list[dict]:
-        def pick(key):
-            return lr if self.lrs[key] is None else float(self.lrs[key])
+        def group(name, params):
+            return {"params": params, "lr": self.group_lr(lr, name), "name": name}
 
         if not self.fine:
-            return [
-                {"params": [self.coarse_density], "lr": pick("density"), "name": "density"},
-                {"params": [self.coarse_color], "lr": pick("color"), "name": "color"},
-            ]
+            return [group("density", [self.coarse_density]), group("color", [self.coarse_color])]
         return [
-            {"params": [self.fine_density], "lr": pick("density"), "name": "density"},
-            {"params": [self.fine_features], "lr": pick("features"), "name": "features"},
-            {"params": list(self.color.parameters()), "lr": pick("mlp"), "name": "mlp"},
+            group("density", [self.fine_density]),
+            group("features", [self.fine_features]),
+            group("mlp", list(self.color.parameters())),
         ]
 
     def on_step(self, step: int, total_steps: int) -> bool:
@@ -272,8 +262,7 @@ class DVGOVertexDensity(ExactGridOpticalDepth, DVGO):
         return self._vertex_sigma(self.coarse_density, self.shift_coarse, self.coarse_mask)
 
     def _sigma(self, u: Tensor, idx: Tensor, w: Tensor, fine: bool) -> Tensor:
-        sigma = gather_interpolate(self.vertex_sigma().reshape(-1, 1), idx, w)[:, 0]
-        return sigma * inside_unit_box(u).to(sigma.dtype)
+        return self.interpolate_vertex_sigma(u, idx, w)
 
     def occupied(self, x: Tensor) -> Tensor:
         u = self.normalize(x)

@@ -31,8 +31,8 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from nvsbench.methods.encodings.positional import PositionalEncoding
-from nvsbench.methods.fields.base import Field
-from nvsbench.methods.fields.nerf import MLPTrunk, _flat
+from nvsbench.methods.fields.base import ClosedFormRayOpticalDepth, Field, flat_points
+from nvsbench.methods.networks import MLPTrunk
 from nvsbench.methods.rays import Rays
 
 # Below this |y| the derivative of sin(y)/y is taken from its Taylor series (truncation error
@@ -173,7 +173,7 @@ class FourierSquare(Field):
     def density(self, x: Tensor) -> Tensor:
         """``x`` ``[..., 3]`` -> σ ``[...]``."""
         shape = x.shape[:-1]
-        xh = self._xhat(_flat(x, "FourierSquare.density: x"))
+        xh = self._xhat(flat_points(x, "FourierSquare.density: x"))
         f = torch.cos(torch.addmm(self.v, xh, self.u.T)) @ self.w
         return (f * f).reshape(shape)
 
@@ -182,7 +182,7 @@ class FourierSquare(Field):
         if d.shape != x.shape:
             raise ValueError(f"FourierSquare: d {tuple(d.shape)} must match x {tuple(x.shape)}")
         shape = x.shape[:-1]
-        xh = self._xhat(_flat(x, "FourierSquare: x"))
+        xh = self._xhat(flat_points(x, "FourierSquare: x"))
         f = torch.cos(torch.addmm(self.v, xh, self.u.T)) @ self.w
         h = self.color_trunk(self.pos_enc(xh))
         hidden = F.linear(
@@ -242,6 +242,11 @@ class FourierSquare(Field):
             terms = integral_cos(slope[sl, None, :], offset[sl, None, :], t[sl, :, None])
             out[sl] = linear[sl] + terms @ coef
         return out
+
+    def optical_depth_along(self, rays: Rays) -> ClosedFormRayOpticalDepth:
+        """Λ along ``rays`` (:meth:`optical_depth`), inverted by :meth:`invert_optical_depth`:
+        the :class:`~methods.fields.base.ExactOpticalDepth` capability."""
+        return ClosedFormRayOpticalDepth(self, rays)
 
     @torch.no_grad()
     def invert_optical_depth(self, rays: Rays, tau: Tensor, near: Tensor, far: Tensor) -> Tensor:

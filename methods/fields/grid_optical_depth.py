@@ -1,18 +1,16 @@
-"""Exact optical depth of a dense grid of non-negative vertex densities (DESIGN §5).
+"""Exact optical depth of a dense grid of non-negative vertex densities (docs/design.md §5).
 
 The density is ``σ(x) = trilinear(v)(x)`` inside the box (zero outside) with vertex values
-``v ≥ 0``. Inside one voxel a trilinear polynomial restricted to a ray ``x = o + s d`` is a cubic
-in ``s``; between two consecutive crossings of the ray with the grid planes (x-, y- and
-z-planes of all vertices, box faces included) the ray stays in one voxel or outside the box, so
-2-point Gauss–Legendre per crossing segment (exact for cubics) integrates σ exactly, up to
-rounding. Shared by every grid field that interpolates activated vertex values (ours_grid,
-Plenoxels, DVGO configured activate-then-interpolate).
+``v ≥ 0``, a cubic along a ray inside each voxel, integrated exactly by 2-point Gauss–Legendre
+per crossing segment (:mod:`methods.numerics.voxel_crossing`). Shared by every grid field that
+interpolates activated vertex values (ours_grid, Plenoxels, DVGO configured
+activate-then-interpolate), which gain the :class:`~methods.fields.base.ExactOpticalDepth`
+capability from :class:`ExactGridOpticalDepth`.
 
     Λ(t) = ∫_0^t σ(o + s d) ds = Σ_{segments below t} GL2(segment) + GL2([s_k, t])
 
-where ``s_k`` is the last crossing ≤ t (``searchsorted``). Crossings per ray:
-``Rx + Ry + Rz`` (each plane is crossed at most once) plus the origin. Inversion
-(:func:`invert_grid_optical_depth`) finds the segment by ``searchsorted`` on the cumulative Λ,
+where ``s_k`` is the last crossing ≤ t (``searchsorted``). Inversion
+(:meth:`GridOpticalDepth.invert`) finds the segment by ``searchsorted`` on the cumulative Λ,
 recovers the cubic from 4 interior samples and solves the quartic Λ(s) = τ by safeguarded
 Newton (bisection fallback).
 """
@@ -24,11 +22,10 @@ import math
 import torch
 from torch import Tensor
 
-from nvsbench.methods.encodings.grid import inside_unit_box, trilinear
+from nvsbench.methods.fields.base import RayOpticalDepth
+from nvsbench.methods.numerics.interpolation import inside_unit_box, trilinear
+from nvsbench.methods.numerics.voxel_crossing import gl2_integral, grid_sigma, voxel_crossings
 from nvsbench.methods.rays import Rays
-
-# 2-point Gauss–Legendre on [-1, 1]: nodes ±1/√3, weights 1 — exact for polynomials of degree 3.
-GL_NODE = 1.0 / math.sqrt(3.0)
 
 # Interior sample positions (fractions of a segment) used to recover the cubic σ on it; interior
 # so that a segment outside the box, touching a box face at an end, reads σ = 0 everywhere.
@@ -56,46 +53,6 @@ def _check_vertex_sigma(vertex_sigma: Tensor) -> None:
         )
 
 
-def grid_sigma(vertex_sigma: Tensor, aabb: Tensor, x: Tensor) -> Tensor:
-    """σ at world points ``x`` ``[..., 3]``: trilinear in the box, 0 outside → ``[...]``."""
-    u = (x - aabb[0]) / (aabb[1] - aabb[0])
-    sigma = trilinear(vertex_sigma[None], u)[..., 0]
-    return torch.where(inside_unit_box(u), sigma, torch.zeros_like(sigma))
-
-
-def voxel_crossings(rays: Rays, aabb: Tensor, resolution) -> Tensor:
-    """Sorted ray parameters ``[n_rays, Rx + Ry + Rz + 1]`` of all grid-plane crossings, ≥ 0.
-
-    Entry 0 is the origin (s = 0). Crossings behind the origin, and those of planes a ray is
-    parallel to, are placed at 0: they only create zero-length segments.
-    """
-    o, d = rays.origins, rays.directions
-    parts = [o.new_zeros(o.shape[0], 1)]
-    for axis, r in enumerate(resolution):
-        planes = torch.linspace(0.0, 1.0, r, dtype=o.dtype, device=o.device)
-        planes = aabb[0, axis] + planes * (aabb[1, axis] - aabb[0, axis])
-        da = d[:, axis : axis + 1]
-        parallel = da == 0
-        s = (planes[None] - o[:, axis : axis + 1]) / torch.where(parallel, torch.ones_like(da), da)
-        s = torch.where(parallel, torch.zeros_like(s), s)
-        parts.append(s.clamp_min(0.0))
-    return torch.sort(torch.cat(parts, dim=1), dim=1).values
-
-
-def _gl2(vertex_sigma, aabb, o, d, a, b, skip=None):
-    """∫_a^b σ(o + s d) ds by 2-point Gauss–Legendre; ``o, d`` ``[n, 1, 3]``, ``a, b`` ``[n, m]``.
-    ``skip`` (bool ``[n, m]``) marks intervals known to integrate to 0 (not evaluated)."""
-    mid, half = 0.5 * (a + b), 0.5 * (b - a)
-    nodes = torch.stack([mid - GL_NODE * half, mid + GL_NODE * half], dim=-1)  # [n, m, 2]
-    if skip is None:
-        x = o[:, :, None, :] + nodes[..., None] * d[:, :, None, :]
-        return half * grid_sigma(vertex_sigma, aabb, x).sum(dim=-1)
-    keep = (~skip).nonzero(as_tuple=True)
-    x = o[keep[0], 0][:, None, :] + nodes[keep][..., None] * d[keep[0], 0][:, None, :]
-    vals = half[keep] * grid_sigma(vertex_sigma, aabb, x).sum(dim=-1)
-    return half.new_zeros(half.shape).index_put(keep, vals)
-
-
 def _cumulative(
     vertex_sigma: Tensor, aabb: Tensor, rays: Rays, occupied=None
 ) -> tuple[Tensor, Tensor]:
@@ -115,12 +72,12 @@ def _cumulative(
     if occupied is not None:
         keep = (~skip).nonzero(as_tuple=True)
         skip = skip.index_put(keep, ~occupied(mid[keep]))
-    seg = _gl2(vertex_sigma, aabb, o, d, a, b, skip)
+    seg = gl2_integral(vertex_sigma, aabb, o, d, a, b, skip)
     cum = torch.cat([seg.new_zeros(seg.shape[0], 1), torch.cumsum(seg, dim=1)], dim=1)
     return s, cum
 
 
-class GridOpticalDepth:
+class GridOpticalDepth(RayOpticalDepth):
     """Exact Λ along fixed rays, the per-ray crossing structure built once for many queries.
 
     An opacity-inversion render asks for Λ at the ray ends, inverts it and asks again at the
@@ -137,7 +94,8 @@ class GridOpticalDepth:
 
     def __init__(self, vertex_sigma: Tensor, aabb: Tensor, rays: Rays, occupied=None):
         _check_vertex_sigma(vertex_sigma)
-        self.vertex_sigma, self.aabb, self.rays = vertex_sigma, aabb.to(vertex_sigma), rays
+        super().__init__(rays)
+        self.vertex_sigma, self.aabb = vertex_sigma, aabb.to(vertex_sigma)
         self.s, self.cum = _cumulative(vertex_sigma, self.aabb, rays, occupied)
 
     def __call__(self, t: Tensor) -> Tensor:
@@ -151,7 +109,7 @@ class GridOpticalDepth:
         k = k.clamp(0, s.shape[1] - 1)
         s_k = torch.gather(s, 1, k)
         o, d = self.rays.origins[:, None, :], self.rays.directions[:, None, :]
-        return torch.gather(cum, 1, k) + _gl2(vertex_sigma, self.aabb, o, d, s_k, t)
+        return torch.gather(cum, 1, k) + gl2_integral(vertex_sigma, self.aabb, o, d, s_k, t)
 
     @torch.no_grad()
     def invert(self, tau: Tensor, near: Tensor, far: Tensor) -> Tensor:
@@ -220,10 +178,10 @@ class GridOpticalDepth:
 
 
 class ExactGridOpticalDepth:
-    """Exact optical depth for a grid field whose σ is the trilinear interpolation of its
-    non-negative ``vertex_sigma()`` over ``aabb`` (0 outside), with ``occupied(x)`` False only
-    where σ ≡ 0. Mixed into ours_grid, Plenoxels and DVGO (activate-then-interpolate), so all
-    three integrate, skip and invert the same way."""
+    """The :class:`~methods.fields.base.ExactOpticalDepth` capability for a grid field whose σ
+    is the trilinear interpolation of its non-negative ``vertex_sigma()`` over ``aabb`` (0
+    outside), with ``occupied(x)`` False only where σ ≡ 0. Mixed into ours_grid, Plenoxels and
+    DVGO (activate-then-interpolate), so all three integrate, skip and invert the same way."""
 
     def optical_depth_along(self, rays: Rays) -> GridOpticalDepth:
         """Exact Λ along ``rays``, crossings built once for several queries and inversions;
@@ -303,13 +261,10 @@ def simpson_optical_depth(
 __all__ = [
     "CUBIC_NODES",
     "ExactGridOpticalDepth",
-    "GL_NODE",
     "GridOpticalDepth",
     "INVERT_MAX_ITERS",
     "INVERT_TOL",
     "grid_optical_depth",
-    "grid_sigma",
     "invert_grid_optical_depth",
     "simpson_optical_depth",
-    "voxel_crossings",
 ]

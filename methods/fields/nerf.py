@@ -13,112 +13,16 @@ with one ``W × W`` product per point fewer (``W_c1 W_f`` is formed once per cal
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
 from nvsbench.methods.encodings.positional import PositionalEncoding
-from nvsbench.methods.fields.base import Field
-
-# trunc_exp (Instant-NGP / torch-ngp): exp in the forward pass, exp of the clamped input in the
-# backward pass, so one large pre-activation cannot blow up a gradient step.
-TRUNC_EXP_GRAD_CLAMP = 15.0
-
-
-class _TruncExp(torch.autograd.Function):
-    @staticmethod
-    def forward(ctx, x):
-        ctx.save_for_backward(x)
-        return torch.exp(x)
-
-    @staticmethod
-    def backward(ctx, g):
-        (x,) = ctx.saved_tensors
-        return g * torch.exp(x.clamp(max=TRUNC_EXP_GRAD_CLAMP))
-
-
-def trunc_exp(x: Tensor) -> Tensor:
-    """exp(x) whose gradient uses exp(min(x, TRUNC_EXP_GRAD_CLAMP))."""
-    return _TruncExp.apply(x)
-
-
-def _square(x: Tensor) -> Tensor:
-    return x * x
-
-
-DENSITY_ACTIVATIONS: dict[str, Callable[[Tensor], Tensor]] = {
-    "relu": F.relu,
-    "softplus": F.softplus,
-    "square": _square,
-    "trunc_exp": trunc_exp,
-    "exp": torch.exp,
-}
-
-
-def get_density_activation(name: str) -> Callable[[Tensor], Tensor]:
-    try:
-        return DENSITY_ACTIVATIONS[name]
-    except KeyError:
-        raise ValueError(
-            f"unknown density_activation {name!r}; choices: {sorted(DENSITY_ACTIVATIONS)}"
-        ) from None
-
-
-def _flat(x: Tensor, name: str) -> Tensor:
-    if x.shape[-1] != 3:
-        raise ValueError(f"{name} must be [..., 3], got {tuple(x.shape)}")
-    return x.reshape(-1, 3)
-
-
-class MLPTrunk(nn.Module):
-    """ReLU MLP ``[n, in_dim] -> [n, width]`` whose input is concatenated again after the
-    layers listed in ``skips`` (0-based: ``skips=(4,)`` with 8 layers is the paper's
-    "concatenate the input to the fifth layer's activation").
-
-    The skip layers' concatenation is never materialised: their weight is applied in two
-    halves, accumulated in place.
-    """
-
-    def __init__(self, in_dim: int, n_layers: int, width: int, skips: Sequence[int] = ()):
-        super().__init__()
-        skips = tuple(int(s) for s in skips)
-        if n_layers < 1 or width < 1:
-            raise ValueError(f"MLPTrunk: need n_layers, width >= 1, got {n_layers}, {width}")
-        if any(not 0 <= s < n_layers - 1 for s in skips):
-            raise ValueError(
-                f"MLPTrunk: skips {skips} must lie in [0, n_layers - 1 = {n_layers - 1})"
-            )
-        self.in_dim, self.n_layers, self.width, self.skips = in_dim, n_layers, width, skips
-        layers = []
-        for i in range(n_layers):
-            fan_in = in_dim if i == 0 else width + (in_dim if (i - 1) in skips else 0)
-            layers.append(nn.Linear(fan_in, width))
-        self.layers = nn.ModuleList(layers)
-
-    def forward(self, enc: Tensor) -> Tensor:
-        h = F.relu(F.linear(enc, self.layers[0].weight, self.layers[0].bias), inplace=True)
-        for i in range(1, self.n_layers):
-            layer = self.layers[i]
-            if (i - 1) in self.skips:
-                # [h, enc] @ W^T = h @ W_h^T + enc @ W_x^T: two accumulating products instead
-                # of a concatenated copy (and its split in the backward pass).
-                w_h, w_x = layer.weight[:, : self.width], layer.weight[:, self.width :]
-                h = torch.addmm(torch.addmm(layer.bias, enc, w_x.T), h, w_h.T)
-            else:
-                h = F.linear(h, layer.weight, layer.bias)
-            h = F.relu(h, inplace=True)
-        return h
-
-    def forward_reference(self, enc: Tensor) -> Tensor:
-        """Plain layer-by-layer evaluation with explicit concatenation."""
-        h = enc
-        for i, layer in enumerate(self.layers):
-            h = F.relu(layer(h))
-            if i in self.skips:
-                h = torch.cat([h, enc], dim=-1)
-        return h
+from nvsbench.methods.fields.base import Field, flat_points
+from nvsbench.methods.networks import MLPTrunk
+from nvsbench.methods.numerics.activations import get_density_activation
 
 
 class NeRF(Field):
@@ -174,7 +78,7 @@ class NeRF(Field):
     def density(self, x: Tensor) -> Tensor:
         """``x`` ``[..., 3]`` -> σ ``[...]``."""
         shape = x.shape[:-1]
-        h = self._trunk(_flat(x, "NeRF.density: x"))
+        h = self._trunk(flat_points(x, "NeRF.density: x"))
         return self._sigma(self.density_head(h)[:, 0]).reshape(shape)
 
     def forward(self, x: Tensor, d: Tensor) -> tuple[Tensor, Tensor]:
@@ -182,7 +86,7 @@ class NeRF(Field):
         shape = x.shape[:-1]
         if d.shape != x.shape:
             raise ValueError(f"NeRF: d {tuple(d.shape)} must match x {tuple(x.shape)}")
-        h = self._trunk(_flat(x, "NeRF: x"))
+        h = self._trunk(flat_points(x, "NeRF: x"))
         enc_d = self.dir_enc(d.reshape(-1, 3))
         if self.fold_feature_layer:
             sigma_raw, hidden = self._heads_folded(h, enc_d)
@@ -204,4 +108,4 @@ class NeRF(Field):
         return self.density_head(h)[:, 0], self.color_hidden(torch.cat([feat, enc_d], -1))
 
 
-__all__ = ["DENSITY_ACTIVATIONS", "MLPTrunk", "NeRF", "get_density_activation", "trunc_exp"]
+__all__ = ["NeRF"]

@@ -14,8 +14,9 @@ from torch import Tensor, nn
 
 from nvsbench.methods.encodings.positional import PositionalEncoding
 from nvsbench.methods.encodings.sh import sh_basis, sh_dim
-from nvsbench.methods.fields.base import Field
-from nvsbench.methods.fields.nerf import MLPTrunk, _flat, get_density_activation
+from nvsbench.methods.fields.base import Field, flat_points
+from nvsbench.methods.networks import MLPTrunk
+from nvsbench.methods.numerics.activations import get_density_activation
 
 N_COLOR_CHANNELS = 3
 
@@ -63,14 +64,16 @@ class NeRFSH(Field):
     def density(self, x: Tensor) -> Tensor:
         """``x`` ``[..., 3]`` -> σ ``[...]``."""
         shape = x.shape[:-1]
-        h = self.trunk(self.pos_enc(2.0 * self.normalize(_flat(x, "NeRFSH.density: x")) - 1.0))
+        h = self.trunk(
+            self.pos_enc(2.0 * self.normalize(flat_points(x, "NeRFSH.density: x")) - 1.0)
+        )
         raw = h @ self.head.weight[:1].T + self.head.bias[:1]  # only the density column
         return self._sigma(raw[:, 0]).reshape(shape)
 
     def sh_coefficients(self, x: Tensor) -> tuple[Tensor, Tensor]:
         """``x`` ``[..., 3]`` -> (raw density ``[...]``, coefficients ``[..., 3, n_basis]``)."""
         shape = x.shape[:-1]
-        raw = self._raw(_flat(x, "NeRFSH: x"))
+        raw = self._raw(flat_points(x, "NeRFSH: x"))
         coeffs = raw[:, 1:].reshape(*shape, N_COLOR_CHANNELS, self.n_basis)
         return raw[:, 0].reshape(shape), coeffs
 
@@ -79,7 +82,7 @@ class NeRFSH(Field):
         if d.shape != x.shape:
             raise ValueError(f"NeRFSH: d {tuple(d.shape)} must match x {tuple(x.shape)}")
         shape = x.shape[:-1]
-        raw = self._raw(_flat(x, "NeRFSH: x"))
+        raw = self._raw(flat_points(x, "NeRFSH: x"))
         basis = sh_basis(d.reshape(-1, 3), self.sh_degree)  # [n, n_basis]
         coeffs = raw[:, 1:].view(-1, N_COLOR_CHANNELS, self.n_basis)
         # Broadcast multiply + sum: faster on CPU than a batch of [3, n_basis] x [n_basis] bmm.

@@ -29,7 +29,7 @@ from nvsbench.methods.encodings.sparse_voxels import (
     ray_lattice_segments,
 )
 from nvsbench.methods.fields.base import Field
-from nvsbench.methods.fields.nerf import trunc_exp
+from nvsbench.methods.numerics.activations import trunc_exp
 from nvsbench.methods.rays import Rays
 
 # Reference marching steps across the box diagonal in the paper's occupancy threshold.

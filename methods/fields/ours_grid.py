@@ -26,55 +26,25 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from nvsbench.methods.encodings.grid import (
-    VertexMask,
+from nvsbench.methods.encodings.total_variation import total_variation
+from nvsbench.methods.encodings.vertex_mask import VertexMask
+from nvsbench.methods.fields.grid_base import GridField
+from nvsbench.methods.fields.grid_optical_depth import ExactGridOpticalDepth
+from nvsbench.methods.fields.schedule import schedule_steps, upsample_schedule
+from nvsbench.methods.networks import ColorMLP
+from nvsbench.methods.numerics.activations import inverse_softplus
+from nvsbench.methods.numerics.interpolation import (
     as_resolution,
     channels_first,
     channels_last,
-    corner_indices_weights,
-    events_at,
     gather_interpolate,
     inside_unit_box,
-    inverse_softplus,
     is_nested,
-    schedule_steps,
-    total_variation,
     upsample_grid,
-    upsample_schedule,
 )
-from nvsbench.methods.encodings.sh import sh_basis, sh_dim
-from nvsbench.methods.fields.base import Field
-from nvsbench.methods.fields.grid_optical_depth import ExactGridOpticalDepth
 
 
-class ColorMLP(nn.Module):
-    """``rgb = sigmoid(MLP([features, SH_view_degree(d)]))``; ``view_degree=None``: no view
-    input (Lambertian colour)."""
-
-    def __init__(self, feature_dim: int, view_degree: int | None, hidden: int, layers: int):
-        super().__init__()
-        self.view_degree = view_degree
-        in_dim = feature_dim + (0 if view_degree is None else sh_dim(view_degree))
-        mods: list[nn.Module] = []
-        for _ in range(layers):
-            mods += [nn.Linear(in_dim, hidden), nn.ReLU(inplace=True)]
-            in_dim = hidden
-        mods.append(nn.Linear(in_dim, 3))
-        self.net = nn.Sequential(*mods)
-
-    def forward(self, features: Tensor, d: Tensor) -> Tensor:
-        """``features`` ``[n, F]``, ``d`` ``[n, 3]`` unit → rgb ``[n, 3]`` in (0, 1)."""
-        if self.view_degree is not None:
-            features = torch.cat([features, sh_basis(d, self.view_degree)], dim=-1)
-        return torch.sigmoid(self.net(features))
-
-
-def check_points(x: Tensor, name: str = "x") -> None:
-    if x.shape[-1] != 3:
-        raise ValueError(f"{name} must be [..., 3] points, got {tuple(x.shape)}")
-
-
-class OursGrid(ExactGridOpticalDepth, Field):
+class OursGrid(ExactGridOpticalDepth, GridField):
     """Trilinear softplus-vertex density + feature grid + small colour MLP.
 
     Args:
@@ -145,33 +115,17 @@ class OursGrid(ExactGridOpticalDepth, Field):
 
     def vertex_sigma(self) -> Tensor:
         """``[Rx, Ry, Rz]`` non-negative vertex densities (dead vertices 0)."""
-        v = F.softplus(self.raw[0])
-        return v if self.mask.all_on else v * self.mask.vertex.to(v.dtype)
+        return self.mask.masked(F.softplus(self.raw[0]))
 
-    def _interp(self, x: Tensor, features: bool):
-        """σ ``[n]`` (0 outside the box) and optionally features ``[n, F]`` at ``x`` ``[n, 3]``;
+    def evaluate(self, x: Tensor, d: Tensor | None):
+        """σ ``[n]`` (0 outside the box) and, with ``d``, rgb ``[n, 3]`` at ``x`` ``[n, 3]``;
         one set of corner indices / weights serves both grids."""
-        u = self.normalize(x)
-        idx, w = corner_indices_weights(u, self.resolution)
-        sigma = gather_interpolate(self.vertex_sigma().reshape(-1, 1), idx, w)[:, 0]
-        sigma = sigma * inside_unit_box(u).to(sigma.dtype)
-        if not features:
+        u, idx, w = self.corners(x)
+        sigma = self.interpolate_vertex_sigma(u, idx, w)
+        if d is None:
             return sigma, None
         feats = gather_interpolate(self.features.reshape(-1, self.features.shape[-1]), idx, w)
-        return sigma, feats
-
-    def density(self, x: Tensor) -> Tensor:
-        """``x`` ``[..., 3]`` → σ ``[...]`` (0 outside the box)."""
-        check_points(x)
-        return self._interp(x.reshape(-1, 3), False)[0].reshape(x.shape[:-1])
-
-    def forward(self, x: Tensor, d: Tensor) -> tuple[Tensor, Tensor]:
-        """``x, d`` ``[..., 3]`` → ``(σ [...], rgb [..., 3])``."""
-        check_points(x)
-        check_points(d, "d")
-        sigma, feats = self._interp(x.reshape(-1, 3), True)
-        rgb = self.color(feats, d.reshape(-1, 3))
-        return sigma.reshape(x.shape[:-1]), rgb.reshape(*x.shape[:-1], 3)
+        return sigma, self.color(feats, d)
 
     def occupied(self, x: Tensor) -> Tensor:
         """False outside the box and in voxels whose 8 vertices are pruned (σ ≡ 0 there)."""
@@ -188,23 +142,15 @@ class OursGrid(ExactGridOpticalDepth, Field):
         return sum(terms) if terms else None
 
     def param_groups(self, lr: float) -> list[dict]:
-        def pick(key):
-            return lr if self.lrs[key] is None else float(self.lrs[key])
-
         return [
-            {"params": [self.raw], "lr": pick("density"), "name": "density"},
-            {"params": [self.features], "lr": pick("features"), "name": "features"},
-            {"params": list(self.color.parameters()), "lr": pick("mlp"), "name": "mlp"},
+            {"params": [self.raw], "lr": self.group_lr(lr, "density"), "name": "density"},
+            {"params": [self.features], "lr": self.group_lr(lr, "features"), "name": "features"},
+            {
+                "params": list(self.color.parameters()),
+                "lr": self.group_lr(lr, "mlp"),
+                "name": "mlp",
+            },
         ]
-
-    def on_step(self, step: int, total_steps: int) -> bool:
-        replaced = False
-        for _ in events_at(step, total_steps, self.prune_at):
-            self.prune()
-        for i in events_at(step, total_steps, self.upsample_at):
-            self.upsample(self.upsample_to[i])
-            replaced = True
-        return replaced
 
     def schedule(self, total_steps: int) -> dict:
         """The steps at which this field's events happen for a budget (for logs and tests)."""
@@ -232,4 +178,4 @@ class OursGrid(ExactGridOpticalDepth, Field):
         self.features = nn.Parameter(channels_last(feats))
 
 
-__all__ = ["ColorMLP", "OursGrid"]
+__all__ = ["OursGrid"]

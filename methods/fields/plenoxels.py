@@ -32,23 +32,19 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from nvsbench.methods.encodings.grid import (
-    VertexMask,
+from nvsbench.methods.encodings.sh import eval_sh, sh_basis, sh_dim
+from nvsbench.methods.encodings.total_variation import total_variation
+from nvsbench.methods.encodings.vertex_mask import VertexMask
+from nvsbench.methods.fields.grid_base import GridField
+from nvsbench.methods.fields.grid_optical_depth import ExactGridOpticalDepth
+from nvsbench.methods.fields.schedule import upsample_schedule
+from nvsbench.methods.numerics.interpolation import (
     as_resolution,
     channels_first,
     channels_last,
-    corner_indices_weights,
-    events_at,
     gather_interpolate,
-    inside_unit_box,
-    total_variation,
     upsample_grid,
-    upsample_schedule,
 )
-from nvsbench.methods.encodings.sh import eval_sh, sh_basis, sh_dim
-from nvsbench.methods.fields.base import Field
-from nvsbench.methods.fields.grid_optical_depth import ExactGridOpticalDepth
-from nvsbench.methods.fields.ours_grid import check_points
 
 
 def sampled_total_variation(flat: Tensor, resolution, voxel_mask: Tensor, n: int, generator):
@@ -74,7 +70,7 @@ def sampled_total_variation(flat: Tensor, resolution, voxel_mask: Tensor, n: int
     return (rows[1:] - rows[:1]).square().sum(dim=0).mean()
 
 
-class Plenoxels(ExactGridOpticalDepth, Field):
+class Plenoxels(ExactGridOpticalDepth, GridField):
     """Density + SH grid with pruning, coarse-to-fine upsampling and TV.
 
     Args:
@@ -131,31 +127,18 @@ class Plenoxels(ExactGridOpticalDepth, Field):
 
     def vertex_sigma(self) -> Tensor:
         """``[Rx, Ry, Rz]`` non-negative vertex densities ``relu(s) · M``."""
-        v = F.relu(self.density_raw[0])
-        return v if self.mask.all_on else v * self.mask.vertex.to(v.dtype)
+        return self.mask.masked(F.relu(self.density_raw[0]))
 
-    def _interp(self, x: Tensor, color: bool):
-        u = self.normalize(x)
-        idx, w = corner_indices_weights(u, self.resolution)
-        sigma = gather_interpolate(self.vertex_sigma().reshape(-1, 1), idx, w)[:, 0]
-        sigma = sigma * inside_unit_box(u).to(sigma.dtype)
-        if not color:
+    def evaluate(self, x: Tensor, d: Tensor | None):
+        """σ ``[n]`` (0 outside the box and in pruned voxels) and, with ``d``, rgb ``[n, 3]``
+        = sigmoid of the interpolated SH at the view direction."""
+        u, idx, w = self.corners(x)
+        sigma = self.interpolate_vertex_sigma(u, idx, w)
+        if d is None:
             return sigma, None
         coeffs = gather_interpolate(self.sh.reshape(-1, self.sh.shape[-1]), idx, w)
-        return sigma, coeffs.reshape(-1, 3, self.n_sh)
-
-    def density(self, x: Tensor) -> Tensor:
-        """``x`` ``[..., 3]`` → σ ``[...]`` (0 outside the box and in pruned voxels)."""
-        check_points(x)
-        return self._interp(x.reshape(-1, 3), False)[0].reshape(x.shape[:-1])
-
-    def forward(self, x: Tensor, d: Tensor) -> tuple[Tensor, Tensor]:
-        """``x, d`` ``[..., 3]`` → ``(σ [...], rgb [..., 3])``."""
-        check_points(x)
-        check_points(d, "d")
-        sigma, coeffs = self._interp(x.reshape(-1, 3), True)
-        rgb = torch.sigmoid(eval_sh(coeffs, sh_basis(d.reshape(-1, 3), self.sh_degree)))
-        return sigma.reshape(x.shape[:-1]), rgb.reshape(*x.shape[:-1], 3)
+        coeffs = coeffs.reshape(-1, 3, self.n_sh)
+        return sigma, torch.sigmoid(eval_sh(coeffs, sh_basis(d, self.sh_degree)))
 
     def occupied(self, x: Tensor) -> Tensor:
         """False outside the box and in voxels with no live vertex (σ ≡ 0 there)."""
@@ -181,22 +164,10 @@ class Plenoxels(ExactGridOpticalDepth, Field):
         return sum(terms) if terms else None
 
     def param_groups(self, lr: float) -> list[dict]:
-        def pick(key):
-            return lr if self.lrs[key] is None else float(self.lrs[key])
-
         return [
-            {"params": [self.density_raw], "lr": pick("density"), "name": "density"},
-            {"params": [self.sh], "lr": pick("sh"), "name": "sh"},
+            {"params": [self.density_raw], "lr": self.group_lr(lr, "density"), "name": "density"},
+            {"params": [self.sh], "lr": self.group_lr(lr, "sh"), "name": "sh"},
         ]
-
-    def on_step(self, step: int, total_steps: int) -> bool:
-        replaced = False
-        for _ in events_at(step, total_steps, self.prune_at):
-            self.prune()
-        for i in events_at(step, total_steps, self.upsample_at):
-            self.upsample(self.upsample_to[i])
-            replaced = True
-        return replaced
 
     @torch.no_grad()
     def prune(self) -> None:

@@ -1,5 +1,8 @@
 """A 1D volume profile (``scenes.volumes1d``) as a :class:`Field` along the x axis.
 
+The one field that reads a scene module: its parameters are the profile's knots, and its exact
+colour is the scene's closed form (docs/design.md §2).
+
 Density and colour depend on ``x[..., 0]`` only, so on the canonical ray (origin 0, direction +x)
 the ray parameter t is x[..., 0]. The knot densities and colours are ``nn.Parameter`` s, so
 gradients of any integrator's colour with respect to them can be compared with the gradient of
@@ -11,8 +14,8 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-from nvsbench.methods.fields.base import Field
-from nvsbench.methods.integrators.inversion import invert_spline
+from nvsbench.methods.fields.base import ClosedFormRayOpticalDepth, Field
+from nvsbench.methods.numerics.spline import invert_spline
 from nvsbench.methods.rays import Rays
 from nvsbench.scenes.volumes1d import (
     Profile1D,
@@ -31,8 +34,9 @@ class Volume1DField(Field):
         aabb: scene box (default: the knot span in x, [-1, 1] in y and z).
         profile: a :class:`Profile1D` or the name of one in ``configs/volume1d``.
         dtype: parameter dtype (float64 by default: this field is a numerical reference).
-        closed_form_inverse: expose :meth:`invert_optical_depth` (closed-form inversion of the
-            piecewise-quadratic Λ); False hides it so integrators fall back to bisection.
+        closed_form_inverse: Λ along rays (:meth:`optical_depth_along`) is inverted by
+            :meth:`invert_optical_depth` (closed form, the piecewise-quadratic Λ); False: by
+            bisection on Λ (to compare the two solvers).
     """
 
     def __init__(
@@ -53,9 +57,7 @@ class Volume1DField(Field):
         self.register_buffer("t_knots", t)
         self.sigma = nn.Parameter(sigma)
         self.rgb = nn.Parameter(rgb)
-        if not closed_form_inverse:
-            # Shadows the method: integrators use an inverse only when it is callable.
-            self.invert_optical_depth = None
+        self.closed_form_inverse = bool(closed_form_inverse)
 
     @property
     def near(self) -> float:
@@ -94,6 +96,11 @@ class Volume1DField(Field):
         lam = optical_depth_1d(self.t_knots, self.sigma, u)
         lam0 = optical_depth_1d(self.t_knots, self.sigma, ox)
         return (lam - lam0[:, None]) / dx[:, None]
+
+    def optical_depth_along(self, rays: Rays) -> ClosedFormRayOpticalDepth:
+        """Λ along ``rays`` and its inverse (closed form or bisection, ``closed_form_inverse``):
+        the :class:`~methods.fields.base.ExactOpticalDepth` capability."""
+        return ClosedFormRayOpticalDepth(self, rays, closed_form_inverse=self.closed_form_inverse)
 
     def invert_optical_depth(self, rays: Rays, tau: Tensor, near: Tensor, far: Tensor) -> Tensor:
         """t ``[n_rays, m]`` with Λ(t) - Λ(near) = τ (closed form; no gradient)."""

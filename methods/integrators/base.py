@@ -54,6 +54,11 @@ class Integrator:
 
     name: str = "integrator"
 
+    def missing_capabilities(self, field) -> list[str]:
+        """The capabilities (protocol names, :mod:`methods.fields.base`) this integrator
+        needs and ``field`` lacks; empty when they pair. Default: none needed."""
+        return []
+
     def render(
         self,
         field,

@@ -1,4 +1,4 @@
-"""Estimators of C = ∫_0^{y_max} c(O^{-1}(y)) dy from values at opacity levels (DESIGN §5).
+"""Estimators of C = ∫_0^{y_max} c(O^{-1}(y)) dy from values at opacity levels (docs/design.md §5).
 
 Pure functions on tensors: the integrand is known at levels y (its argument in opacity space), so
 the rendering integral is a 1D integral on [0, y_max] of a bounded function.

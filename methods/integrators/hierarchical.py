@@ -17,7 +17,7 @@ from torch import Tensor
 
 from nvsbench.methods.integrators.base import Integrator, RenderOut
 from nvsbench.methods.integrators.compositing import accumulate, render_weights, stratified_bins
-from nvsbench.methods.integrators.query import field_ray_bounds, query_field
+from nvsbench.methods.integrators.query import query_field
 from nvsbench.methods.integrators.sampling import sample_pdf
 from nvsbench.methods.rays import Rays
 
@@ -81,7 +81,7 @@ class Hierarchical(Integrator):
         train: bool,
         generator: torch.Generator | None = None,
     ) -> RenderOut:
-        near, far = field_ray_bounds(field, rays, near, far)
+        near, far = field.ray_bounds(rays, near, far)
         t0, t1, tc = stratified_bins(near, far, self.n_coarse, jitter=train, generator=generator)
         coarse = query_field(field, rays, tc)
         wc, _, _ = render_weights(coarse.sigma, t1 - t0)

@@ -7,15 +7,16 @@ opacity quantiles t = O^{-1}(y). Sample positions are differentiable: they carry
 implicit-function gradient (:func:`methods.integrators.inversion.attach_ift_gradient`), and
 y_max carries ∂O/∂Φ directly.
 
-Where O comes from (:class:`OpacitySource`):
-  * the field's exact ``optical_depth(rays, t)`` when it has one (inverted by the field's
-    ``invert_optical_depth`` when callable, else by bisection; a field may instead offer
-    ``optical_depth_along(rays)``, an object with ``__call__(t)`` and ``invert(tau, near,
-    far)`` whose per-ray structure is built once per render); the IFT needs σ(t) at the
-    samples, which costs one density evaluation per sample, and only when gradients are on;
-  * otherwise a piecewise-linear density spline through ``n_density`` density-only samples at
-    knots on [near, far] (exact Λ of the spline, closed-form inversion). The end knots sit at
-    near and far; in training the interior knots are stratified (knot k uniform in
+Where O comes from (:class:`OpacitySource`, chosen once per render):
+  * :class:`ExactOpacity`: the field's exact optical depth, when it implements
+    :class:`~methods.fields.base.ExactOpticalDepth` (``optical_depth_along(rays)`` builds Λ
+    along the rays once; it serves the ends, the inversion and the samples); the IFT needs
+    σ(t) at the samples, which costs one density evaluation per sample, and only when
+    gradients are on;
+  * :class:`SplineOpacity` otherwise: a piecewise-linear density spline through
+    ``n_density`` density-only samples at knots on [near, far] (exact Λ of the spline,
+    closed-form inversion, :mod:`methods.numerics.spline`). The end knots sit at near and
+    far; in training the interior knots are stratified (knot k uniform in
     [near + (k - ½)h, near + (k + ½)h], h = (far - near)/(K - 1)), so that, as with NeRF's
     stratified quadrature, the field is supervised everywhere along the ray and not only at K
     fixed depths; at test time they are equally spaced.
@@ -29,6 +30,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
+from nvsbench.methods.fields.base import CapabilityError, ExactOpticalDepth
 from nvsbench.methods.integrators.base import Integrator, RenderOut
 from nvsbench.methods.integrators.compositing import accumulate, render_weights
 from nvsbench.methods.integrators.estimators import (
@@ -37,17 +39,9 @@ from nvsbench.methods.integrators.estimators import (
     trapezoid_fractions,
     trapezoid_in_y,
 )
-from nvsbench.methods.integrators.inversion import (
-    BISECTION_TOL,
-    SIGMA_FLOOR,
-    attach_ift_gradient,
-    invert_bisection,
-    invert_spline,
-    levels_to_tau,
-    spline_density,
-    spline_optical_depth,
-)
-from nvsbench.methods.integrators.query import field_ray_bounds, query_field
+from nvsbench.methods.integrators.inversion import SIGMA_FLOOR, attach_ift_gradient, levels_to_tau
+from nvsbench.methods.integrators.query import query_field
+from nvsbench.methods.numerics.spline import invert_spline, spline_density, spline_optical_depth
 from nvsbench.methods.rays import Rays
 
 # Rays with y_max at or below this have no colour evaluated. Exactly 0: dropping rays with any
@@ -124,16 +118,106 @@ def _needs_grad(field, *tensors: Tensor) -> bool:
     return any(p.requires_grad for p in field.parameters()) or any(t.requires_grad for t in tensors)
 
 
+def _check_bounds(rays: Rays, near: Tensor, far: Tensor) -> None:
+    if near.shape != (len(rays),) or far.shape != near.shape:
+        raise ValueError(
+            f"near/far must be [n_rays={len(rays)}], got {tuple(near.shape)}, {tuple(far.shape)}"
+        )
+
+
 class OpacitySource:
     """O along each ray: Λ relative to ``near``, its total, inversion and the IFT gradient.
 
+    Two kinds, chosen once per render by :meth:`OpacityInversion._source`:
+    :class:`ExactOpacity` (the field's :class:`~methods.fields.base.ExactOpticalDepth`) and
+    :class:`SplineOpacity` (a density spline through density-only samples). Subclasses set
+    ``lam_far`` ``[n_rays]`` and implement :meth:`lam`, :meth:`invert` and :meth:`sigma`.
+
+    Attributes:
+        density_evals: density evaluations spent so far (knots, IFT denominators).
+        optical_depth_calls: queries of an exact optical depth (0 for the spline).
+        exact: whether O is the field's exact opacity.
+    """
+
+    exact: bool = False
+
+    def __init__(self, field, rays: Rays, near: Tensor, far: Tensor):
+        _check_bounds(rays, near, far)
+        self.field, self.rays, self.near, self.far = field, rays, near, far
+        self.density_evals = 0
+        self.optical_depth_calls = 0
+        self.lam_far: Tensor
+
+    @property
+    def y_max(self) -> Tensor:
+        """Opacity of the whole ray ``[n_rays]`` (differentiable)."""
+        return -torch.expm1(-self.lam_far)
+
+    def lam(self, t: Tensor) -> Tensor:
+        """Λ(t) - Λ(near) ``[n_rays, m]``, differentiable in the field's parameters."""
+        raise NotImplementedError
+
+    def invert(self, tau: Tensor) -> Tensor:
+        """t ``[n_rays, m]`` with Λ(t) - Λ(near) = τ (no gradient)."""
+        raise NotImplementedError
+
+    def sigma(self, t: Tensor) -> Tensor:
+        """σ(t) ``[n_rays, m]`` of this source, detached (for the IFT denominator)."""
+        raise NotImplementedError
+
+    def place(self, frac: Tensor) -> Tensor:
+        """Differentiable samples t = O^{-1}(frac·y_max) ``[n_rays, m]``."""
+        tau = levels_to_tau(frac, self.lam_far)
+        t0 = self.invert(tau.detach())
+        if not _needs_grad(self.field, tau):
+            return t0
+        return attach_ift_gradient(t0, self.lam(t0.detach()), tau, self.sigma(t0))
+
+
+class ExactOpacity(OpacitySource):
+    """O from the field's exact optical depth (``field`` implements
+    :class:`~methods.fields.base.ExactOpticalDepth`), built once along the rays; inverted by
+    the field's inverse. The IFT needs σ at the samples: one density evaluation per sample,
+    only when gradients are on."""
+
+    exact = True
+
+    def __init__(self, field: ExactOpticalDepth, rays: Rays, near: Tensor, far: Tensor):
+        super().__init__(field, rays, near, far)
+        self.along = field.optical_depth_along(rays)
+        ends = self.along(torch.stack([near, far], dim=-1))
+        self.lam_near = ends[:, 0]
+        self.lam_far = ends[:, 1] - self.lam_near
+        self.optical_depth_calls += 1
+
+    def lam(self, t: Tensor) -> Tensor:
+        self.optical_depth_calls += 1
+        return self.along(t) - self.lam_near[:, None]
+
+    def invert(self, tau: Tensor) -> Tensor:
+        with torch.no_grad():
+            return self.along.invert(tau.detach(), self.near, self.far).detach()
+
+    def sigma(self, t: Tensor) -> Tensor:
+        with torch.no_grad():
+            s = query_field(self.field, self.rays, t, color=False)
+            self.density_evals += s.density_evals
+            return s.sigma
+
+
+class SplineOpacity(OpacitySource):
+    """O of a piecewise-linear density spline through ``n_density`` density-only samples
+    (exact Λ of the spline, closed-form inversion; module docstring).
+
     Args:
-        field: the field; ``use_exact=None`` uses its ``optical_depth`` when it has one.
-        n_density: knots K of the density spline (when no exact optical depth is used).
+        n_density: knots K of the density spline.
         jitter: stratify the spline's interior knots (training); False: equally spaced.
         generator: random source of the jitter.
         n_refine: extra knots at opacity quantiles of the first spline (:func:`refine_knots`);
             the spline then runs through all n_density + n_refine knots.
+
+    Attributes:
+        knots_t, knots_sigma: ``[n_rays, K]`` the spline's knots and their densities.
     """
 
     def __init__(
@@ -144,106 +228,37 @@ class OpacitySource:
         far: Tensor,
         *,
         n_density: int,
-        use_exact: bool | None = None,
-        bisection_tol: float = BISECTION_TOL,
         jitter: bool = False,
         generator: torch.Generator | None = None,
         n_refine: int = 0,
     ):
-        if near.shape != (len(rays),) or far.shape != near.shape:
-            raise ValueError(
-                f"near/far must be [n_rays={len(rays)}], got {tuple(near.shape)}, "
-                f"{tuple(far.shape)}"
+        super().__init__(field, rays, near, far)
+        if n_density < 2:
+            raise ValueError(f"the density spline needs n_density >= 2 knots, got {n_density}")
+        knots_t = spline_knots(near, far, n_density, jitter=jitter, generator=generator)
+        s = query_field(field, rays, knots_t, color=False)
+        knots_sigma = s.sigma
+        self.density_evals += s.density_evals
+        if n_refine > 0:
+            t_ref = refine_knots(
+                knots_t, knots_sigma, near, far, n_refine, jitter=jitter, generator=generator
             )
-        self.field, self.rays, self.near, self.far = field, rays, near, far
-        self.exact = hasattr(field, "optical_depth") if use_exact is None else use_exact
-        self.bisection_tol = bisection_tol
-        self.density_evals = 0
-        self.optical_depth_calls = 0
-        self._along = None
-        if self.exact:
-            # A field that builds per-ray structure for its exact Λ (grid crossings) may offer
-            # optical_depth_along(rays): built once, it serves the ends, the inversion and the
-            # samples. Otherwise one call serves both ends.
-            along = getattr(field, "optical_depth_along", None)
-            if callable(along):
-                self._along = along(rays)
-            ends = self._depth(torch.stack([near, far], dim=-1))
-            self.lam_near = ends[:, 0]
-            self.lam_far = ends[:, 1] - self.lam_near
-            self.optical_depth_calls += 1
-        else:
-            if n_density < 2:
-                raise ValueError(f"the density spline needs n_density >= 2 knots, got {n_density}")
-            knots_t = spline_knots(near, far, n_density, jitter=jitter, generator=generator)
-            s = query_field(field, rays, knots_t, color=False)
-            knots_sigma = s.sigma
+            s = query_field(field, rays, t_ref, color=False)
             self.density_evals += s.density_evals
-            if n_refine > 0:
-                t_ref = refine_knots(
-                    knots_t, knots_sigma, near, far, n_refine, jitter=jitter, generator=generator
-                )
-                s = query_field(field, rays, t_ref, color=False)
-                self.density_evals += s.density_evals
-                knots_t, order = torch.sort(torch.cat([knots_t, t_ref], -1), -1)
-                knots_sigma = torch.cat([knots_sigma, s.sigma], -1).gather(-1, order)
-            self.knots_t, self.knots_sigma = knots_t, knots_sigma
-            self.lam_far = spline_optical_depth(self.knots_t, self.knots_sigma, far[:, None])[:, 0]
-
-    @property
-    def y_max(self) -> Tensor:
-        """Opacity of the whole ray ``[n_rays]`` (differentiable)."""
-        return -torch.expm1(-self.lam_far)
-
-    def _depth(self, t: Tensor) -> Tensor:
-        if self._along is not None:
-            return self._along(t)
-        return self.field.optical_depth(self.rays, t)
+            knots_t, order = torch.sort(torch.cat([knots_t, t_ref], -1), -1)
+            knots_sigma = torch.cat([knots_sigma, s.sigma], -1).gather(-1, order)
+        self.knots_t, self.knots_sigma = knots_t, knots_sigma
+        self.lam_far = spline_optical_depth(self.knots_t, self.knots_sigma, far[:, None])[:, 0]
 
     def lam(self, t: Tensor) -> Tensor:
-        """Λ(t) - Λ(near) ``[n_rays, m]``, differentiable in the field's parameters."""
-        if self.exact:
-            self.optical_depth_calls += 1
-            return self._depth(t) - self.lam_near[:, None]
         return spline_optical_depth(self.knots_t, self.knots_sigma, t)
 
     def invert(self, tau: Tensor) -> Tensor:
-        """t ``[n_rays, m]`` with Λ(t) - Λ(near) = τ (no gradient)."""
-        if not self.exact:
-            return invert_spline(self.knots_t, self.knots_sigma, tau)
-        if self._along is not None and hasattr(self._along, "invert"):
-            with torch.no_grad():
-                return self._along.invert(tau.detach(), self.near, self.far).detach()
-        inverse = getattr(self.field, "invert_optical_depth", None)
-        if callable(inverse):
-            with torch.no_grad():
-                return inverse(self.rays, tau.detach(), self.near, self.far).detach()
-        lam_near = self.lam_near.detach()
-
-        def depth(t):
-            return self.field.optical_depth(self.rays, t) - lam_near[:, None]
-
-        with torch.no_grad():
-            t, calls = invert_bisection(depth, tau, self.near, self.far, tol=self.bisection_tol)
-        self.optical_depth_calls += calls
-        return t
+        return invert_spline(self.knots_t, self.knots_sigma, tau)
 
     def sigma(self, t: Tensor) -> Tensor:
-        """σ(t) ``[n_rays, m]`` of this source, detached (for the IFT denominator)."""
         with torch.no_grad():
-            if not self.exact:
-                return spline_density(self.knots_t, self.knots_sigma, t)
-            s = query_field(self.field, self.rays, t, color=False)
-            self.density_evals += s.density_evals
-            return s.sigma
-
-    def place(self, frac: Tensor) -> Tensor:
-        """Differentiable samples t = O^{-1}(frac·y_max) ``[n_rays, m]``."""
-        tau = levels_to_tau(frac, self.lam_far)
-        t0 = self.invert(tau.detach())
-        if not _needs_grad(self.field, tau):
-            return t0
-        return attach_ift_gradient(t0, self.lam(t0.detach()), tau, self.sigma(t0))
+            return spline_density(self.knots_t, self.knots_sigma, t)
 
 
 def _colour_at(field, rays: Rays, t: Tensor, active: Tensor):
@@ -266,8 +281,10 @@ class OpacityInversion(Integrator):
     Args:
         n_samples: colour evaluations per ray (n).
         n_density: knots K of the density spline when the field has no exact optical depth.
-        use_exact: None = exact optical depth when the field has it; False forces the spline.
-        bisection_tol: bracket width of the bisection inverse (units of t).
+        use_exact: None = the field's exact optical depth when it implements
+            :class:`~methods.fields.base.ExactOpticalDepth`, else the spline; False forces the
+            spline; True requires the exact optical depth (a :class:`CapabilityError` naming
+            the field and the integrator otherwise).
         knot_jitter: stratify the spline's interior knots in training (see
             :func:`spline_knots`); False keeps them equally spaced always.
         n_refine: knots added at opacity quantiles of the n_density-knot spline
@@ -281,7 +298,6 @@ class OpacityInversion(Integrator):
         n_samples: int = 16,
         n_density: int = 64,
         use_exact: bool | None = None,
-        bisection_tol: float = BISECTION_TOL,
         knot_jitter: bool = True,
         n_refine: int = 0,
     ):
@@ -290,8 +306,39 @@ class OpacityInversion(Integrator):
         if n_refine < 0:
             raise ValueError(f"{self.name}: n_refine must be >= 0, got {n_refine}")
         self.n_samples, self.n_density, self.n_refine = n_samples, n_density, n_refine
-        self.use_exact, self.bisection_tol = use_exact, bisection_tol
+        self.use_exact = use_exact
         self.knot_jitter = knot_jitter
+
+    def missing_capabilities(self, field) -> list[str]:
+        if self.use_exact and not isinstance(field, ExactOpticalDepth):
+            return [ExactOpticalDepth.__name__]
+        return []
+
+    def uses_exact(self, field) -> bool:
+        """Whether a render of ``field`` takes its exact opacity (checked once per render)."""
+        has = isinstance(field, ExactOpticalDepth)
+        if self.use_exact and not has:
+            raise CapabilityError(
+                field,
+                self.name,
+                "ExactOpticalDepth (closed-form optical depth along rays and its inverse)",
+                "set use_exact to null or false to build opacity from a density spline",
+            )
+        return has if self.use_exact is None else bool(self.use_exact)
+
+    def _spline_source(
+        self, field, rays, near, far, *, train: bool, generator: torch.Generator | None
+    ) -> SplineOpacity:
+        return SplineOpacity(
+            field,
+            rays,
+            near,
+            far,
+            n_density=self.n_density,
+            jitter=train and self.knot_jitter,
+            generator=generator,
+            n_refine=self.n_refine,
+        )
 
     def _source(
         self,
@@ -303,19 +350,11 @@ class OpacityInversion(Integrator):
         train: bool = False,
         generator: torch.Generator | None = None,
     ) -> OpacitySource:
-        near, far = field_ray_bounds(field, rays, near, far)
-        return OpacitySource(
-            field,
-            rays,
-            near,
-            far,
-            n_density=self.n_density,
-            use_exact=self.use_exact,
-            bisection_tol=self.bisection_tol,
-            jitter=train and self.knot_jitter,
-            generator=generator,
-            n_refine=self.n_refine,
-        )
+        exact = self.uses_exact(field)
+        near, far = field.ray_bounds(rays, near, far)
+        if exact:
+            return ExactOpacity(field, rays, near, far)
+        return self._spline_source(field, rays, near, far, train=train, generator=generator)
 
     def _out(self, src: OpacitySource, rgb, depth, color_evals, rays, t, y) -> RenderOut:
         return RenderOut(
@@ -340,7 +379,7 @@ class OursTrapezoid(OpacityInversion):
     Deterministic (``train`` changes nothing). Needs n ≥ 2.
 
     Example:
-        >>> from methods.fields.volume1d import Volume1DField
+        >>> from nvsbench.methods.fields.volume1d import Volume1DField
         >>> field = Volume1DField(profile="fog"); rays, near, far = field.canonical_rays(1)
         >>> out = OursTrapezoid(n_samples=8).render(field, rays, near, far, train=False)
         >>> tuple(out.rgb.shape), out.color_evals, round(out.opacity.item(), 4)   # 1 - e^-1.6
@@ -354,13 +393,12 @@ class OursTrapezoid(OpacityInversion):
         n_samples: int = 16,
         n_density: int = 64,
         use_exact: bool | None = None,
-        bisection_tol: float = BISECTION_TOL,
         knot_jitter: bool = True,
         n_refine: int = 0,
     ):
         if n_samples < 2:
             raise ValueError(f"ours_trapezoid: n_samples must be >= 2, got {n_samples}")
-        super().__init__(n_samples, n_density, use_exact, bisection_tol, knot_jitter, n_refine)
+        super().__init__(n_samples, n_density, use_exact, knot_jitter, n_refine)
 
     def render(
         self,
@@ -389,7 +427,7 @@ class OursUnbiased(OpacityInversion):
     stratum midpoints (deterministic) when not.
 
     Example:
-        >>> from methods.fields.volume1d import Volume1DField
+        >>> from nvsbench.methods.fields.volume1d import Volume1DField
         >>> field = Volume1DField(profile="wall"); rays, near, far = field.canonical_rays(1)
         >>> out = OursUnbiased(n_samples=8).render(field, rays, near, far, train=True,
         ...                                        generator=torch.Generator().manual_seed(0))
@@ -454,17 +492,11 @@ class OursHierarchical(OpacityInversion):
         self,
         n_samples: int = 32,
         n_density: int = 64,
-        bisection_tol: float = BISECTION_TOL,
         knot_jitter: bool = True,
         n_refine: int = 0,
     ):
         super().__init__(
-            n_samples,
-            n_density,
-            use_exact=False,
-            bisection_tol=bisection_tol,
-            knot_jitter=knot_jitter,
-            n_refine=n_refine,
+            n_samples, n_density, use_exact=False, knot_jitter=knot_jitter, n_refine=n_refine
         )
 
     def render(
@@ -477,7 +509,8 @@ class OursHierarchical(OpacityInversion):
         train: bool,
         generator: torch.Generator | None = None,
     ) -> RenderOut:
-        src = self._source(field, rays, near, far, train=train, generator=generator)
+        near, far = field.ray_bounds(rays, near, far)
+        src = self._spline_source(field, rays, near, far, train=train, generator=generator)
         n = self.n_samples
         edges, levels = stratified_fractions(
             len(rays), n, jitter=train, generator=generator, dtype=near.dtype, device=near.device
@@ -518,6 +551,8 @@ __all__ = [
     "spline_knots",
     "refine_knots",
     "OpacitySource",
+    "ExactOpacity",
+    "SplineOpacity",
     "OpacityInversion",
     "OursTrapezoid",
     "OursUnbiased",

@@ -7,7 +7,7 @@ from torch import Tensor
 
 from nvsbench.methods.integrators.base import Integrator, RenderOut
 from nvsbench.methods.integrators.compositing import accumulate, render_weights, stratified_bins
-from nvsbench.methods.integrators.query import field_ray_bounds, query_field
+from nvsbench.methods.integrators.query import query_field
 from nvsbench.methods.rays import Rays
 
 
@@ -31,7 +31,7 @@ class Quadrature(Integrator):
         train: bool,
         generator: torch.Generator | None = None,
     ) -> RenderOut:
-        near, far = field_ray_bounds(field, rays, near, far)
+        near, far = field.ray_bounds(rays, near, far)
         t0, t1, t = stratified_bins(near, far, self.n_samples, jitter=train, generator=generator)
         s = query_field(field, rays, t)
         weights, _, _ = render_weights(s.sigma, t1 - t0)

@@ -1,6 +1,6 @@
 """Evaluate a field at sample points along rays, skipping space the field declares empty.
 
-This is the only place integrators touch a field; it counts every evaluation.
+This is the only place integrators evaluate a field; it counts every evaluation.
 """
 
 from __future__ import annotations
@@ -20,34 +20,22 @@ class FieldSamples:
     color_evals: int
 
 
-def field_ray_bounds(field, rays: Rays, near: Tensor, far: Tensor) -> tuple[Tensor, Tensor]:
-    """Tighten ``[near, far]`` (each ``[n_rays]``) to the field's occupied region, if it says.
-
-    Fields with a sparse occupied set (voxels, an occupancy grid) may define
-    ``ray_bounds(rays, near, far) -> (near, far)``; every integrator calls this first, so
-    samples are spent only where the field can be non-empty. Rays that cross nothing come back
-    with ``near == far`` (zero weight).
-    """
-    if hasattr(field, "ray_bounds"):
-        return field.ray_bounds(rays, near, far)
-    return near, far
-
-
 def query_field(field, rays: Rays, t: Tensor, *, color: bool = True) -> FieldSamples:
     """Evaluate ``field`` at ``rays.at(t)``.
 
     Args:
+        field: a :class:`~methods.fields.base.Field`.
         rays: ``n_rays`` rays.
         t: ``[n_rays, n_samples]`` ray parameters.
         color: if False only ``field.density`` is called.
 
-    Points where ``field.occupied(x)`` (if the field has it) is False get σ = 0 and rgb = 0
-    without being evaluated, and are not counted.
+    Points where ``field.occupied(x)`` is False get σ = 0 and rgb = 0 without being
+    evaluated, and are not counted (``occupied`` returning None: every point is evaluated).
     """
     x = rays.at(t)  # [n_rays, n_samples, 3]
     shape = t.shape
     flat_x = x.reshape(-1, 3)
-    mask = field.occupied(flat_x) if hasattr(field, "occupied") else None
+    mask = field.occupied(flat_x)
     if mask is not None and bool(mask.all()):
         mask = None
     if mask is not None:

@@ -5,8 +5,8 @@ field for ``total_steps`` with one optimiser. Steps ``[0, coarse_frac · total_s
 *coarse* model (density grid + RGB grid, no network); the field renders with it. In
 ``on_step`` at step ``coarse_frac · total_steps`` the field (1) computes the coarse occupancy —
 vertices whose coarse alpha over one fine voxel exceeds ``mask_alpha_threshold``, dilated by
-``mask_dilation`` voxels, as a :class:`~methods.encodings.grid.VertexMask` on the coarse grid —
-(2) freezes the coarse grids, (3) switches to the *fine* model (density grid + feature grid +
+``mask_dilation`` voxels, as a :class:`~methods.encodings.vertex_mask.VertexMask` on the coarse
+grid — (2) freezes the coarse grids, (3) switches to the *fine* model (density grid + feature grid +
 shallow MLP, view-dependent) and returns True so the harness rebuilds Adam with the fine
 parameter groups. From then on the fine density is multiplied by the coarse occupancy, so
 ``occupied(x)`` (coarse-occupied voxels) is exact: σ is 0 wherever it is False and those points

@@ -16,7 +16,7 @@ unchanged (to float rounding of softplus^{-1}); the feature grid is resampled th
 features), so the colour is unchanged as well. Tested.
 
 Optional pruning (``prune_at``): vertices with ``v < prune_threshold`` whose neighbourhood is
-also below it are switched off (:class:`~methods.encodings.grid.VertexMask`); their voxels
+also below it are switched off (:class:`~methods.encodings.vertex_mask.VertexMask`); their voxels
 report ``occupied = False`` and are never evaluated.
 """
 

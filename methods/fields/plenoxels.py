@@ -7,9 +7,9 @@ coefficients, trilinear interpolation, no network.
   (:mod:`methods.fields.grid_optical_depth`, shared with ours_grid). Differences from the
   paper: colour is ``sigmoid(Σ k_l^m Y_l^m(d))`` instead of ``relu(Σ + 0.5)``, and training
   uses the harness's Adam with per-tensor learning rates instead of RMSProp.
-* Sparsity: a dense tensor plus a :class:`~methods.encodings.grid.VertexMask`. Pruned vertices
-  are 0; a voxel with no live corner has σ ≡ 0 and ``occupied`` is False there, so integrators
-  never evaluate it (empty space is really skipped).
+* Sparsity: a dense tensor plus a :class:`~methods.encodings.vertex_mask.VertexMask`. Pruned
+  vertices are 0; a voxel with no live corner has σ ≡ 0 and ``occupied`` is False there, so
+  integrators never evaluate it (empty space is really skipped).
 * Pruning (``prune_at`` fractions): vertices with ``relu(s) < prune_threshold`` whose
   neighbours (``prune_dilation`` voxels) are also below it are switched off.
 * Coarse-to-fine (``upsample_to`` at ``upsample_at``): the non-negative vertex densities
@@ -48,8 +48,8 @@ from nvsbench.methods.numerics.interpolation import (
 
 
 def sampled_total_variation(flat: Tensor, resolution, voxel_mask: Tensor, n: int, generator):
-    """Squared TV (as :func:`~methods.encodings.grid.total_variation`) over ``n`` random live
-    voxels' lower corners, an unbiased estimate of the masked full TV.
+    """Squared TV (as :func:`~methods.encodings.total_variation.total_variation`) over ``n``
+    random live voxels' lower corners, an unbiased estimate of the masked full TV.
 
     Args:
         flat: channels-last vertex values ``[Rx * Ry * Rz, C]`` (x slowest).

@@ -18,26 +18,14 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from nvsbench.bench import published
 from nvsbench.bench.results import STATUS_OK, find_records
 
 # Published numbers, for context only: their scenes, resolutions and budgets differ from ours.
-# The seed study's own numbers (mean test PSNR on its scenes, its protocol).
-SEED_PUBLISHED = {
-    "nerf": ("Orig NeRF (simplified)", 27.46),
-    "nerf_square": ("+ square activation", 27.82),
-    "fourier_square": ("Fourier features + square activation", 26.69),
-    "fourier15": ("non-spatial, 15 features", 29.04),
-    "ours_grid": ("spatial progressive upsampling", 29.34),
-}
-# Mean PSNR on NeRF-synthetic (800x800, 8 scenes), as reported in each paper.
-PAPERS_PUBLISHED = [
-    ("nerf", "NeRF (Mildenhall et al. 2020)", 31.01, 0.947),
-    ("nerf_sh", "NeRF-SH (Yu et al. 2021, PlenOctrees)", 31.57, 0.952),
-    ("nsvf", "NSVF (Liu et al. 2020)", 31.75, 0.953),
-    ("dvgo", "DVGO (Sun et al. 2022)", 31.95, 0.957),
-    ("plenoxels", "Plenoxels (Fridovich-Keil et al. 2022)", 31.71, 0.958),
-    ("ngp", "Instant-NGP (Müller et al. 2022)", 33.18, None),
-]
+# They live beside the fields' configs, in configs/published/ (bench/published.py reads them):
+# the seed study's own numbers, and each paper's mean on NeRF-synthetic (800x800, 8 scenes).
+SEED_PUBLISHED = published.seed_published()
+PAPERS_PUBLISHED = published.papers_published()
 GRID_VIEWS = 3  # test views shown per cell in the image grid
 
 
@@ -372,6 +360,7 @@ def write_report(
     for sec in extra_sections or []:
         if Path(sec).exists():
             lines += [Path(sec).read_text().strip(), ""]
+    lines += published.published_section(df, records)  # per-scene papers' numbers, Kendall tau
     lines += [
         "## Published numbers for context",
         "",

@@ -29,6 +29,9 @@ from nvsbench.bench.data import rays_from_images
 from nvsbench.bench.evaluate import evaluate_views
 from nvsbench.bench.train import TrainingDiverged, train_field
 from nvsbench.configs import CONFIG_DIR as CONFIG_ROOT
+from nvsbench.scenes import suite  # suite hook: ${nerf_synthetic_scenes:ROOT}, location_free
+
+suite.register_resolvers()
 
 # Keys of the composed config that name *where* and *how often* things run, not *what* is
 # measured: they are left out of the cell's identity (its config hash).
@@ -145,7 +148,7 @@ def identity_config(cfg: DictConfig, device: str) -> dict:
     except ValueError:  # reported when the cell trains, as that cell's failure
         conf["train_steps"] = None
     conf["device"] = device
-    return conf
+    return suite.location_free(conf)  # suite hook: records merge across machines
 
 
 def cell_dir(cfg: DictConfig, chash: str) -> Path:

@@ -1,0 +1,36 @@
+# @package _global_
+# The NeRF-synthetic suite from disk: every scene folder found under suite_root (any subset of
+# chair drums ficus hotdog lego materials mic ship) x every field x the chosen integrators,
+# downscaled 8x (800 -> 100 px), with the split sizes the folders carry; then the report with
+# each paper's per-scene numbers beside ours (bench/published.py).
+#   nvs-bench -m experiment=nerf_synthetic suite_root=/data/nerf_synthetic threads=2
+#   nvs-bench -m experiment=nerf_synthetic suite_root=DIR integrator=quadrature,ours_trapezoid
+# One cell without -m: nvs-bench experiment=nerf_synthetic suite_root=DIR suite_scene=lego
+defaults:
+  - override /scene: blender
+  - override /budget: standard
+
+suite_root: null       # REQUIRED: the folder holding chair/ drums/ ... (each a Blender folder)
+suite_scene: lego      # the swept scene (one of those found under suite_root)
+
+scene:
+  name: ${suite_scene}               # records go to <results_dir>/<scene>/: lego, ship, ...
+  path: ${suite_root}/${suite_scene}
+  downscale: 8                       # 800x800 -> 100x100
+  suite: nerf_synthetic              # its path stays out of the cell's identity (scenes/suite.py)
+
+# Each sweep keeps its own records (its report reads exactly these).
+results_dir: results/nerf_synthetic
+
+hydra:
+  sweeper:
+    params:
+      # Scenes found under suite_root; missing ones are named once and not run.
+      suite_scene: ${nerf_synthetic_scenes:${suite_root}}
+      field: nerf,nerf_sh,nsvf,dvgo,plenoxels,ngp,ours_grid
+      integrator: quadrature
+  callbacks:
+    report:
+      _target_: nvsbench.bench.report.ReportCallback
+      name: nerf_synthetic
+      out_dir: reports

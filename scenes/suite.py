@@ -24,8 +24,10 @@ from omegaconf import OmegaConf
 NERF_SYNTHETIC_SCENES = ("chair", "drums", "ficus", "hotdog", "lego", "materials", "mic", "ship")
 # The file that marks a scene folder (the training split of the Blender format).
 SCENE_MARKER = "transforms_train.json"
-# Resolver name used in configs/experiment/nerf_synthetic.yaml.
+# Resolver names used in configs/experiment/nerf_synthetic.yaml: the sweep over found scenes,
+# and one scene's folder.
 RESOLVER = "nerf_synthetic_scenes"
+PATH_RESOLVER = "nerf_synthetic_path"
 # Key a suite scene's config carries (scene.suite); its location is then not part of its identity.
 SUITE_KEY = "suite"
 # Top-level config key naming where the suite sits on this machine (not part of any identity).
@@ -65,6 +67,11 @@ def discover(root, names: Sequence[str] = NERF_SYNTHETIC_SCENES) -> tuple[list[s
 _REPORTED: set[str] = set()
 
 
+def _exit(message: str) -> None:
+    print(f"nvs-bench: {message}", file=sys.stderr)
+    sys.exit(2)
+
+
 def sweep_scenes(root) -> str:
     """Comma-separated scene names found under ``root`` (a Hydra sweep), missing ones named once.
 
@@ -80,8 +87,7 @@ def sweep_scenes(root) -> str:
                 f"needs NAME/{SCENE_MARKER})"
             )
     except SuiteError as e:
-        print(f"nvs-bench: {e}", file=sys.stderr)
-        sys.exit(2)
+        _exit(str(e))
     key = str(Path(os.path.expanduser(str(root))).resolve())
     if missing and key not in _REPORTED:
         _REPORTED.add(key)
@@ -93,10 +99,27 @@ def sweep_scenes(root) -> str:
     return ",".join(found)
 
 
+def scene_path(root, name) -> str:
+    """``root/name`` when that suite scene is there; else a one-line exit (status 2), so a
+    single cell (no ``-m``) with a wrong ``suite_root`` or ``suite_scene`` stops before it runs."""
+    try:
+        found, _ = discover(root)
+    except SuiteError as e:
+        _exit(str(e))
+    if str(name) not in found:
+        _exit(
+            f"suite_scene={name}: no {name}/{SCENE_MARKER} under suite_root={root} "
+            f"(found: {', '.join(found) or 'none'})"
+        )
+    return str(Path(os.path.expanduser(str(root))) / str(name))
+
+
 def register_resolvers() -> None:
-    """Register ``${nerf_synthetic_scenes:ROOT}`` (idempotent)."""
-    if not OmegaConf.has_resolver(RESOLVER):
-        OmegaConf.register_new_resolver(RESOLVER, sweep_scenes)
+    """Register ``${nerf_synthetic_scenes:ROOT}`` and ``${nerf_synthetic_path:ROOT,NAME}``
+    (idempotent)."""
+    for name, fn in ((RESOLVER, sweep_scenes), (PATH_RESOLVER, scene_path)):
+        if not OmegaConf.has_resolver(name):
+            OmegaConf.register_new_resolver(name, fn)
 
 
 def location_free(conf: dict) -> dict:

@@ -124,6 +124,8 @@ def test_same_cell_has_one_identity_wherever_the_suite_sits(tmp_path):
 
     dirs = []
     for root in (tmp_path / "a", tmp_path / "elsewhere" / "b"):
+        (root / "ship").mkdir(parents=True)
+        (root / "ship" / suite.SCENE_MARKER).write_text("{}")
         with initialize_config_dir(config_dir=str(CONFIGS), version_base="1.3"):
             cfg = compose(
                 "bench",
@@ -160,6 +162,14 @@ def test_unset_or_empty_suite_root_exits_with_one_line(make_root, message, tmp_p
         suite.sweep_scenes(make_root(tmp_path))
     err = capsys.readouterr().err
     assert e.value.code == 2 and message in err and err.strip().count("\n") == 0, err
+
+
+def test_one_cell_of_a_scene_not_in_the_suite_is_a_one_line_error(fake_suite, capsys):
+    with pytest.raises(SystemExit) as e:
+        suite.scene_path(fake_suite, "drums")
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and "suite_scene=drums" in err and "found: lego, ship" in err
+    assert suite.scene_path(fake_suite, "ship") == str(fake_suite / "ship")
 
 
 def test_kendall_tau_matches_a_hand_computed_example():

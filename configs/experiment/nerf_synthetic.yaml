@@ -15,7 +15,7 @@ suite_scene: lego      # the swept scene (one of those found under suite_root)
 
 scene:
   name: ${suite_scene}               # records go to <results_dir>/<scene>/: lego, ship, ...
-  path: ${suite_root}/${suite_scene}
+  path: ${nerf_synthetic_path:${suite_root},${suite_scene}}   # checked: a clear error if absent
   downscale: 8                       # 800x800 -> 100x100
   suite: nerf_synthetic              # its path stays out of the cell's identity (scenes/suite.py)
 

@@ -109,7 +109,7 @@ def wall_time_steps(cfg: DictConfig) -> tuple[int, dict]:
             "budget.wall_s needs budget.calibrate_from (a results dir of the "
             "equal-steps sweep) and budget.reference (its budget name)"
         )
-    want = OmegaConf.to_container(cfg, resolve=True)
+    want = suite.location_free(OmegaConf.to_container(cfg, resolve=True))  # suite hook
     want["field"].pop("steps", None)
     device = resolve_device(cfg.device)
     records, _ = R.find_records(root / str(cfg.scene.name)) if root.exists() else ([], [])

@@ -99,9 +99,16 @@ def sweep_scenes(root) -> str:
     return ",".join(found)
 
 
-def scene_path(root, name) -> str:
+def scene_path(root, name) -> str | None:
     """``root/name`` when that suite scene is there; else a one-line exit (status 2), so a
-    single cell (no ``-m``) with a wrong ``suite_root`` or ``suite_scene`` stops before it runs."""
+    single cell (no ``-m``) with a wrong ``suite_root`` or ``suite_scene`` stops before it runs.
+
+    An unset ``root`` gives ``None`` (as ``scene.path: null`` in ``configs/scene/blender.yaml``),
+    so the experiment's config composes and resolves without one; a sweep is stopped by
+    :func:`sweep_scenes` and a single cell by the loader's "needs 'path'" error.
+    """
+    if root is None:
+        return None
     try:
         found, _ = discover(root)
     except SuiteError as e:

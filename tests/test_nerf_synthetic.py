@@ -170,6 +170,7 @@ def test_one_cell_of_a_scene_not_in_the_suite_is_a_one_line_error(fake_suite, ca
     err = capsys.readouterr().err
     assert e.value.code == 2 and "suite_scene=drums" in err and "found: lego, ship" in err
     assert suite.scene_path(fake_suite, "ship") == str(fake_suite / "ship")
+    assert suite.scene_path(None, "ship") is None  # the config resolves without a suite_root
 
 
 def test_kendall_tau_matches_a_hand_computed_example():

@@ -29,6 +29,9 @@ from nvsbench.bench.data import rays_from_images
 from nvsbench.bench.evaluate import evaluate_views
 from nvsbench.bench.train import TrainingDiverged, train_field
 from nvsbench.configs import CONFIG_DIR as CONFIG_ROOT
+from nvsbench.scenes import suite  # suite hook: ${nerf_synthetic_scenes:ROOT}, location_free
+
+suite.register_resolvers()
 
 # Keys of the composed config that name *where* and *how often* things run, not *what* is
 # measured: they are left out of the cell's identity (its config hash).
@@ -106,7 +109,7 @@ def wall_time_steps(cfg: DictConfig) -> tuple[int, dict]:
             "budget.wall_s needs budget.calibrate_from (a results dir of the "
             "equal-steps sweep) and budget.reference (its budget name)"
         )
-    want = OmegaConf.to_container(cfg, resolve=True)
+    want = suite.location_free(OmegaConf.to_container(cfg, resolve=True))  # suite hook
     want["field"].pop("steps", None)
     device = resolve_device(cfg.device)
     records, _ = R.find_records(root / str(cfg.scene.name)) if root.exists() else ([], [])
@@ -145,7 +148,7 @@ def identity_config(cfg: DictConfig, device: str) -> dict:
     except ValueError:  # reported when the cell trains, as that cell's failure
         conf["train_steps"] = None
     conf["device"] = device
-    return conf
+    return suite.location_free(conf)  # suite hook: records merge across machines
 
 
 def cell_dir(cfg: DictConfig, chash: str) -> Path:

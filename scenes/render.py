@@ -60,27 +60,31 @@ SEG_COLOUR = (255, 255, 255)
 MIN_COVERAGE = 0.5 / 255.0
 
 
-def _material(m) -> pyrender.MetallicRoughnessMaterial:
+def _material(m, texture: np.ndarray | None = None) -> pyrender.MetallicRoughnessMaterial:
+    """A pyrender material; ``texture`` (sRGB ``uint8`` ``[H, W, 3]``) multiplies the base
+    colour (pyrender decodes it to linear and mip-maps it)."""
+    extra = {}
+    if texture is not None:
+        extra["baseColorTexture"] = pyrender.Texture(source=texture, source_channels="RGB")
     return pyrender.MetallicRoughnessMaterial(
         baseColorFactor=[float(c) for c in m.base_color],  # floats: ints are misread
         metallicFactor=float(m.metallic),
         roughnessFactor=float(m.roughness),
         alphaMode="BLEND" if m.transparent else "OPAQUE",
+        **extra,
     )
 
 
 def _pyrender_scene(scene: BrickScene) -> pyrender.Scene:
     """Opaque parts merged into one mesh per material (draw calls dominate the render time);
-    transparent parts stay separate so pyrender sorts them back to front."""
+    transparent parts stay separate so pyrender sorts them back to front, and printed parts
+    stay separate because each carries its own texture and UVs."""
     sc = pyrender.Scene(bg_color=[0.0, 0.0, 0.0, 0.0], ambient_light=[AMBIENT] * 3)
     opaque: dict[str, list] = {}
     for part in scene.parts:
-        if part.material.transparent:
-            sc.add(
-                pyrender.Mesh.from_trimesh(
-                    part.mesh, material=_material(part.material), smooth=False
-                )
-            )
+        if part.material.transparent or part.texture is not None:
+            material = _material(part.material, part.texture)
+            sc.add(pyrender.Mesh.from_trimesh(part.mesh, material=material, smooth=False))
         else:
             opaque.setdefault(part.material.name, []).append(part)
     for parts in opaque.values():

@@ -28,9 +28,11 @@ INK = {
     "brick": (150, 60, 40),
     "cream": (235, 220, 180),
 }
-# Decals sit this far (design units) in front of the face they are printed on, enough for the
-# depth buffer to keep them in front at every camera distance used, far less than a pixel.
-DECAL_OFFSET = 0.01
+# Decals sit this far (design units) in front of the face they are printed on: ~0.004 world
+# units in lego_city, ~0.15 px. At 0.01 a decal's edge pixels changed between two builds of the
+# same scene (measured: one pixel in three 48 px views, about one build in five; pyrender draws
+# its nodes in set order, so depth near-ties resolve differently); at 0.04 none did in 14.
+DECAL_OFFSET = 0.04
 
 
 def _canvas(width: int, height: int, colour: str) -> tuple[Image.Image, ImageDraw.ImageDraw]:

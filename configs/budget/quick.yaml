@@ -1,5 +1,6 @@
 # The README's main job: the whole matrix on lego_truck 64x64 (35 cells) within 30 minutes on
-# 2 cores; measured 10 min (2 torch threads, sequential launcher).
+# 2 cores; measured 10 min (2 torch threads, sequential launcher). Tuned on: lego_truck 64x64
+# only (each field's steps.quick).
 name: quick
 steps: null
 time_limit_s: null

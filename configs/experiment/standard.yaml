@@ -1,6 +1,7 @@
 # @package _global_
-# The quality targets: every field with NeRF quadrature on lego_truck (64x64) at the standard
-# budget, all 25 test views, then reports/standard.md. `nvs-bench -m experiment=standard`
+# The quality targets: every field with NeRF quadrature on lego_truck (64x64) and lego_city
+# (100x100, the harder scene) at the standard budget, all 25 test views, then
+# reports/standard.md. `nvs-bench -m experiment=standard`
 defaults:
   - override /scene: lego_truck
   - override /budget: standard
@@ -11,6 +12,7 @@ results_dir: results/standard
 hydra:
   sweeper:
     params:
+      scene: lego_truck,lego_city
       field: nerf,nerf_sh,nsvf,dvgo,plenoxels,ngp,ours_grid
       integrator: quadrature
   callbacks:

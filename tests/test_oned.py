@@ -88,6 +88,9 @@ def test_cli_writes_only_into_out(tmp_path):
             "table_n=[4]",
             "figure_n=4",
             "scenes=[wall]",
+            "floor_study.n_values=[8]",
+            "floor_study.seeds=2",
+            "floor_study.floors=[0.0,1.0e-3]",
         ],
         cwd=work,
         env=env,
@@ -97,6 +100,12 @@ def test_cli_writes_only_into_out(tmp_path):
     )
     assert r.returncode == 0, r.stderr[-2000:]
     assert list(work.iterdir()) == []
-    assert {"oned.csv", "oned.md", "oned_error.png", "oned_grad_error.png", "oned_p_of_t.png"} <= {
-        p.name for p in out.iterdir()
-    }
+    assert {
+        "oned.csv",
+        "oned_floor.csv",
+        "oned.md",
+        "oned_error.png",
+        "oned_grad_error.png",
+        "oned_p_of_t.png",
+    } <= {p.name for p in out.iterdir()}
+    assert "## SIGMA_FLOOR" in (out / "oned.md").read_text()

@@ -12,7 +12,7 @@ hydra:
     params:
       scene: lego_truck,lego_brick,lego_glass
       field: nerf,nerf_sh,nsvf,dvgo,plenoxels,ngp,ours_grid
-      integrator: quadrature,hierarchical,ours_trapezoid,ours_unbiased,ours_hierarchical
+      integrator: quadrature,hierarchical,ours_trapezoid,ours_unbiased,ours_hierarchical,ours_mis
   callbacks:
     report:
       _target_: nvsbench.bench.report.ReportCallback

@@ -1,6 +1,7 @@
 # @package _global_
-# The opacity-inversion target on NeRF: 64-sample quadrature against ours_trapezoid (16 colour
-# evaluations per ray) at the standard budget on lego_truck, three seeds, all 25 test views.
+# The opacity-inversion target on NeRF: 64-sample quadrature against ours_trapezoid and ours_mis
+# (16 colour evaluations per ray each) at the standard budget on lego_truck, three seeds, all 25
+# test views.
 defaults:
   - override /scene: lego_truck
   - override /budget: standard
@@ -11,7 +12,7 @@ hydra:
   sweeper:
     params:
       field: nerf
-      integrator: quadrature,ours_trapezoid
+      integrator: quadrature,ours_trapezoid,ours_mis
       seed: 0,1,2
   callbacks:
     report:

@@ -17,7 +17,7 @@ hydra:
   sweeper:
     params:
       field: nerf,nerf_sh,nsvf,dvgo,plenoxels,ngp,ours_grid
-      integrator: quadrature,hierarchical,ours_trapezoid,ours_unbiased,ours_hierarchical
+      integrator: quadrature,hierarchical,ours_trapezoid,ours_unbiased,ours_hierarchical,ours_mis
   callbacks:
     report:
       _target_: nvsbench.bench.report.ReportCallback

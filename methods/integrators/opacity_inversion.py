@@ -134,6 +134,8 @@ class OpacitySource:
         generator: random source of the jitter.
         n_refine: extra knots at opacity quantiles of the first spline (:func:`refine_knots`);
             the spline then runs through all n_density + n_refine knots.
+        sigma_floor: density below which :meth:`place` damps the IFT's 1/σ
+            (:func:`~methods.integrators.inversion.regularised_inverse_density`; 0: plain 1/σ).
     """
 
     def __init__(
@@ -149,7 +151,9 @@ class OpacitySource:
         jitter: bool = False,
         generator: torch.Generator | None = None,
         n_refine: int = 0,
+        sigma_floor: float = SIGMA_FLOOR,
     ):
+        self.sigma_floor = float(sigma_floor)
         if near.shape != (len(rays),) or far.shape != near.shape:
             raise ValueError(
                 f"near/far must be [n_rays={len(rays)}], got {tuple(near.shape)}, "
@@ -243,7 +247,9 @@ class OpacitySource:
         t0 = self.invert(tau.detach())
         if not _needs_grad(self.field, tau):
             return t0
-        return attach_ift_gradient(t0, self.lam(t0.detach()), tau, self.sigma(t0))
+        return attach_ift_gradient(
+            t0, self.lam(t0.detach()), tau, self.sigma(t0), floor=self.sigma_floor
+        )
 
 
 def _colour_at(field, rays: Rays, t: Tensor, active: Tensor):
@@ -272,6 +278,8 @@ class OpacityInversion(Integrator):
             :func:`spline_knots`); False keeps them equally spaced always.
         n_refine: knots added at opacity quantiles of the n_density-knot spline
             (:func:`refine_knots`); 0: the spline has n_density equally spread knots.
+        sigma_floor: IFT damping of the sample positions (:class:`OpacitySource`); the 1D
+            study's SIGMA_FLOOR table varies it (reports/oned.md).
     """
 
     name = "opacity_inversion"
@@ -284,9 +292,14 @@ class OpacityInversion(Integrator):
         bisection_tol: float = BISECTION_TOL,
         knot_jitter: bool = True,
         n_refine: int = 0,
+        *,
+        sigma_floor: float = SIGMA_FLOOR,
     ):
         if n_samples < 1:
             raise ValueError(f"{self.name}: n_samples must be >= 1, got {n_samples}")
+        if not sigma_floor >= 0:
+            raise ValueError(f"{self.name}: sigma_floor must be >= 0, got {sigma_floor}")
+        self.sigma_floor = float(sigma_floor)
         if n_refine < 0:
             raise ValueError(f"{self.name}: n_refine must be >= 0, got {n_refine}")
         self.n_samples, self.n_density, self.n_refine = n_samples, n_density, n_refine
@@ -315,6 +328,7 @@ class OpacityInversion(Integrator):
             jitter=train and self.knot_jitter,
             generator=generator,
             n_refine=self.n_refine,
+            sigma_floor=self.sigma_floor,
         )
 
     def _out(self, src: OpacitySource, rgb, depth, color_evals, rays, t, y) -> RenderOut:

@@ -1,0 +1,20 @@
+# @package _global_
+# The density gradient on exact-optical-depth grids: ours_grid and plenoxels x {quadrature,
+# ours_unbiased, ours_mis} at the standard budget on lego_truck (issue 12: ours_mis should be no
+# worse than ours_unbiased). `nvs-bench -m experiment=rvs_grids`
+defaults:
+  - override /scene: lego_truck
+  - override /budget: standard
+
+results_dir: results/rvs_grids
+
+hydra:
+  sweeper:
+    params:
+      field: ours_grid,plenoxels
+      integrator: quadrature,ours_unbiased,ours_mis
+  callbacks:
+    report:
+      _target_: nvsbench.bench.report.ReportCallback
+      name: rvs_grids
+      out_dir: reports

@@ -81,7 +81,7 @@ MISSING_TERM = [
 FLOOR_VERDICT = [
     "Verdict: at the budgets that train (N ≤ 128) every floor gives the same biased gradient",
     "(about 1.37: a haze of opacity 2e-4 is sampled by N·2e-4 < 1 of the quantiles), and",
-    "without the damping the estimator's heavy tail shows at N = 1024 (std 2.1) before it",
+    "without the damping the estimator's heavy tail shows at N = 1024 (std 2.2) before it",
     "converges (0.25 at N = 10⁴). The floor is not what makes the gradient wrong at practical N,",
     "and removing it does not make it right. SIGMA_FLOOR therefore stays 1e-3, the default of",
     "every existing integrator (it bounds |∂t/∂Λ| by 1e3, which keeps float32 training steps",

@@ -77,9 +77,10 @@ from nvsbench.methods.integrators.sampling import stratified_levels
 from nvsbench.methods.rays import Rays
 
 # Share M / N of the colour evaluations spent on samples uniform in t (the defensive part of the
-# mixture). In the 1D study (reports/oned.md) 1/4 gave the lowest density-gradient error on
-# wall and glass at N = 8..128 among 1/8, 1/4 and 1/2, and costs the colour value the
-# variance of ours_unbiased at 3N/4 instead of N.
+# mixture). 1D study (reports/oned.md, mean density-gradient error at N = 8 / 32 / 128): wall
+# 0.84 / 0.16 / 0.019 at 1/4, 0.45 / 0.062 / 0.013 at 1/2 (ours_mis_half), 1.6-2.9x worse
+# than 1/4 at 1/8; but the colour value has (1 - M/N)·N samples: at 1/2 its error is 1.5-2.2x
+# that at 1/4 (fog). 1/4 is the compromise; which trains better in 3D is not measured yet.
 UNIFORM_FRACTION = 0.25
 
 

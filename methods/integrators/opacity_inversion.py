@@ -137,9 +137,13 @@ class OpacitySource:
         density_evals: density evaluations spent so far (knots, IFT denominators).
         optical_depth_calls: queries of an exact optical depth (0 for the spline).
         exact: whether O is the field's exact opacity.
+        sigma_floor: density below which :meth:`place` damps the IFT's 1/σ
+            (:func:`~methods.integrators.inversion.regularised_inverse_density`; 0: plain 1/σ);
+            set by the integrator that builds the source.
     """
 
     exact: bool = False
+    sigma_floor: float = SIGMA_FLOOR
 
     def __init__(self, field, rays: Rays, near: Tensor, far: Tensor):
         _check_bounds(rays, near, far)
@@ -171,7 +175,9 @@ class OpacitySource:
         t0 = self.invert(tau.detach())
         if not _needs_grad(self.field, tau):
             return t0
-        return attach_ift_gradient(t0, self.lam(t0.detach()), tau, self.sigma(t0))
+        return attach_ift_gradient(
+            t0, self.lam(t0.detach()), tau, self.sigma(t0), floor=self.sigma_floor
+        )
 
 
 class ExactOpacity(OpacitySource):
@@ -289,6 +295,8 @@ class OpacityInversion(Integrator):
             :func:`spline_knots`); False keeps them equally spaced always.
         n_refine: knots added at opacity quantiles of the n_density-knot spline
             (:func:`refine_knots`); 0: the spline has n_density equally spread knots.
+        sigma_floor: IFT damping of the sample positions (:class:`OpacitySource`); the 1D
+            study's SIGMA_FLOOR table varies it (reports/oned.md).
     """
 
     name = "opacity_inversion"
@@ -300,9 +308,14 @@ class OpacityInversion(Integrator):
         use_exact: bool | None = None,
         knot_jitter: bool = True,
         n_refine: int = 0,
+        *,
+        sigma_floor: float = SIGMA_FLOOR,
     ):
         if n_samples < 1:
             raise ValueError(f"{self.name}: n_samples must be >= 1, got {n_samples}")
+        if not sigma_floor >= 0:
+            raise ValueError(f"{self.name}: sigma_floor must be >= 0, got {sigma_floor}")
+        self.sigma_floor = float(sigma_floor)
         if n_refine < 0:
             raise ValueError(f"{self.name}: n_refine must be >= 0, got {n_refine}")
         self.n_samples, self.n_density, self.n_refine = n_samples, n_density, n_refine
@@ -353,8 +366,11 @@ class OpacityInversion(Integrator):
         exact = self.uses_exact(field)
         near, far = field.ray_bounds(rays, near, far)
         if exact:
-            return ExactOpacity(field, rays, near, far)
-        return self._spline_source(field, rays, near, far, train=train, generator=generator)
+            src = ExactOpacity(field, rays, near, far)
+        else:
+            src = self._spline_source(field, rays, near, far, train=train, generator=generator)
+        src.sigma_floor = self.sigma_floor
+        return src
 
     def _out(self, src: OpacitySource, rgb, depth, color_evals, rays, t, y) -> RenderOut:
         return RenderOut(

@@ -96,64 +96,192 @@ def image_ms(field, integrator, pose, focal_64: float, size: int, aabb, device) 
     return 1000 * (time.perf_counter() - t0)
 
 
-def measure_cell(
-    field_name, integ_name, dataset, train_rays, *, steps, device, peak_gflops, overrides=()
-):
-    from torch.utils.flop_counter import FlopCounterMode
-
+def _compose(field_name, integ_name, overrides=()):
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        cfg = compose(
+        return compose(
             "bench", overrides=[f"field={field_name}", f"integrator={integ_name}", *overrides]
         )
+
+
+def warm_up_steps(cfg, warmup_steps: int, warmup_budget: str | None) -> int:
+    """Training steps before timing: ``warmup_steps``, or the field's steps of ``warmup_budget``
+    (``field.steps.<budget>``, the state a sweep at that budget ends in)."""
+    if warmup_budget:
+        steps = cfg.field.get("steps", {}).get(warmup_budget)
+        if steps is None:
+            raise ValueError(
+                f"--warmup-budget {warmup_budget!r}: field {cfg.field.name} has no "
+                f"steps.{warmup_budget}; choose one of {sorted(cfg.field.get('steps', {}))}"
+            )
+        return int(steps)
+    return int(warmup_steps)
+
+
+def prepare_cell(
+    field_name,
+    integ_name,
+    dataset,
+    train_rays,
+    *,
+    device,
+    overrides=(),
+    warmup_steps=0,
+    warmup_budget=None,
+):
+    """A cell ready to time: its field (trained ``warmup`` steps first when asked, with the
+    harness's loop and schedule, seed 0), integrator, optimiser and a step closure."""
+    cfg = _compose(field_name, integ_name, overrides)
     torch.manual_seed(0)  # the same initial field every run (its opacity sets the work)
     field = instantiate(cfg.field.impl, aabb=np.asarray(dataset.aabb).tolist()).to(device)
     integrator = instantiate(cfg.integrator.impl)
     batch_rays = int(cfg.field.optim.batch_rays)
+    warm = warm_up_steps(cfg, warmup_steps, warmup_budget)
+    if warm > 0:
+        from nvsbench.bench.train import train_field
+
+        lr_final = cfg.field.optim.get("lr_final")
+        train_field(
+            field,
+            integrator,
+            train_rays,
+            steps=warm,
+            batch_rays=batch_rays,
+            lr=float(cfg.field.optim.lr),
+            lr_final=None if lr_final is None else float(lr_final),
+            seed=0,
+            device=device,
+        )
+        field.train()
     gen = torch.Generator().manual_seed(0)
     opt = make_optimizer(field, float(cfg.field.optim.lr))
     step = train_step_fn(field, integrator, train_rays, batch_rays, opt, gen)
+    return {
+        "field_name": field_name,
+        "integ_name": integ_name,
+        "field": field,
+        "integrator": integrator,
+        "batch_rays": batch_rays,
+        "step": step,
+        "warmup_steps": warm,
+    }
+
+
+def time_steps(step, steps: int, device) -> float:
+    """Mean seconds of one call of ``step`` over ``steps`` calls."""
+    _sync(device)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        step()
+    _sync(device)
+    return (time.perf_counter() - t0) / steps
+
+
+def measure_static(cell, dataset, *, device) -> dict:
+    """The per-cell figures that do not need interleaving: warm-up steps, FLOPs of one step,
+    peak memory, render times, evaluations per ray."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    field, integrator, step = cell["field"], cell["integrator"], cell["step"]
     with PeakMemory() as mem:
         for _ in range(2):  # warm-up
             step()
         with FlopCounterMode(display=False) as fc:
             out = step()
-        flops = fc.get_total_flops()
-        _sync(device)
-        t0 = time.perf_counter()
-        for _ in range(steps):
-            out = step()
-        _sync(device)
-        dt = (time.perf_counter() - t0) / steps
         test = dataset.split("test")
-        ms64 = image_ms(
-            field, integrator, test.poses[0], test.focal * 64 / test.width, 64, dataset.aabb, device
-        )
-        ms128 = image_ms(
-            field,
-            integrator,
-            test.poses[0],
-            test.focal * 64 / test.width,
-            128,
-            dataset.aabb,
-            device,
-        )
-    gflops = flops / dt / 1e9
+        focal_64 = test.focal * 64 / test.width
+        ms64 = image_ms(field, integrator, test.poses[0], focal_64, 64, dataset.aabb, device)
+        ms128 = image_ms(field, integrator, test.poses[0], focal_64, 128, dataset.aabb, device)
     return {
-        "field": field_name,
-        "integrator": integ_name,
-        "batch_rays": batch_rays,
-        "train_rays_per_s": batch_rays / dt,
-        "step_ms": 1000 * dt,
         "render_ms_64": ms64,
         "render_ms_128": ms128,
         "peak_rss_mb": mem.peak / 2**20,
         "params": sum(p.numel() for p in field.parameters()),
         "density_evals_per_ray": out.density_evals_per_ray,
         "color_evals_per_ray": out.color_evals_per_ray,
-        "step_gflop": flops / 1e9,
-        "achieved_gflops": gflops,
-        "frac_of_matmul_peak": gflops / peak_gflops,
+        "flops": fc.get_total_flops(),
     }
+
+
+def measure_cells(cells, dataset, *, steps, repeats, device, peak_gflops) -> list[dict]:
+    """Time every prepared cell: ``repeats`` rounds, each timing ``steps`` steps of every cell
+    in turn (interleaved, so load from other processes hits all cells alike); a cell's step
+    time is the median of its rounds. One failing cell is reported, not fatal."""
+    rows, live = [], []
+    for c in cells:
+        try:
+            c["static"] = measure_static(c, dataset, device=device)
+            c["times"] = []
+            live.append(c)
+        except Exception as e:  # one broken cell must not hide the rest
+            c["error"] = f"{type(e).__name__}: {e}"
+    for _ in range(repeats):
+        for c in live:
+            if "error" in c:
+                continue
+            try:
+                c["times"].append(time_steps(c["step"], steps, device))
+            except Exception as e:
+                c["error"] = f"{type(e).__name__}: {e}"
+    for c in cells:
+        row = {"field": c["field_name"], "integrator": c["integ_name"]}
+        if "error" in c:
+            rows.append({**row, "error": c["error"]})
+            continue
+        st = c["static"]
+        dt = float(np.median(c["times"]))
+        gflops = st["flops"] / dt / 1e9
+        rows.append(
+            {
+                **row,
+                "warmup_steps": c["warmup_steps"],
+                "batch_rays": c["batch_rays"],
+                "train_rays_per_s": c["batch_rays"] / dt,
+                "step_ms": 1000 * dt,
+                "step_ms_spread": 1000 * (max(c["times"]) - min(c["times"])),
+                "render_ms_64": st["render_ms_64"],
+                "render_ms_128": st["render_ms_128"],
+                "peak_rss_mb": st["peak_rss_mb"],
+                "params": st["params"],
+                "density_evals_per_ray": st["density_evals_per_ray"],
+                "color_evals_per_ray": st["color_evals_per_ray"],
+                "step_gflop": st["flops"] / 1e9,
+                "achieved_gflops": gflops,
+                "frac_of_matmul_peak": gflops / peak_gflops,
+            }
+        )
+    return rows
+
+
+def add_step_ratio(df: pd.DataFrame, baseline: str) -> pd.DataFrame:
+    """``step_vs_<baseline>``: each cell's step time over its field's ``baseline`` cell's (the
+    same run, interleaved rounds)."""
+    if "step_ms" not in df or baseline not in set(df["integrator"]):
+        return df
+    base = df[df["integrator"] == baseline].set_index("field")["step_ms"]
+    df[f"step_vs_{baseline}"] = df["step_ms"] / df["field"].map(base)
+    return df
+
+
+def state_note(warmup_steps: int, warmup_budget: str | None) -> str:
+    """The sentence that says which field state a table shows."""
+    if warmup_budget:
+        return (
+            f"Fields are measured trained: each cell first runs its field's `{warmup_budget}` "
+            "budget of steps (the harness's loop, schedule and seed 0), so pruning, occupancy "
+            "updates and coarse-stage masks are in these numbers as a sweep at that budget "
+            "ends."
+        )
+    if warmup_steps > 0:
+        return (
+            f"Fields are measured after {warmup_steps} warm-up training steps (the harness's "
+            "loop and seed 0, schedules scaled to those steps), so pruning and occupancy "
+            "updates that ran by then are in these numbers."
+        )
+    return (
+        "Fields are measured as initialised: pruning, occupancy updates and coarse-stage "
+        "masks have not run yet, so empty-space skipping is not in these numbers (use "
+        "`--warmup-budget quick` for the trained state a sweep sees)."
+    )
 
 
 def main(argv=None) -> int:
@@ -161,7 +289,31 @@ def main(argv=None) -> int:
     ap.add_argument("--fields", default=ALL_FIELDS)
     ap.add_argument("--integrators", default=ALL_INTEGRATORS)
     ap.add_argument("--scene", default="lego_truck")
-    ap.add_argument("--steps", type=int, default=10, help="timed training steps per cell")
+    ap.add_argument("--steps", type=int, default=5, help="timed training steps per cell and round")
+    ap.add_argument(
+        "--repeats",
+        type=int,
+        default=3,
+        help="rounds over all cells (interleaved); a cell's step time is its median round",
+    )
+    ap.add_argument(
+        "--warmup-steps",
+        type=int,
+        default=0,
+        help="train each field this many steps before timing (0: as initialised)",
+    )
+    ap.add_argument(
+        "--warmup-budget",
+        default=None,
+        metavar="BUDGET",
+        help="train each field its steps of this budget (e.g. quick) before timing: the state "
+        "a sweep at that budget ends in (overrides --warmup-steps)",
+    )
+    ap.add_argument(
+        "--baseline",
+        default="quadrature",
+        help="integrator whose step time each field's other cells are divided by",
+    )
     ap.add_argument("--device", default="auto")
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--cache-dir", default=".cache/datasets")
@@ -175,6 +327,8 @@ def main(argv=None) -> int:
         "--set integrator.impl.n_density=32 (repeatable)",
     )
     a = ap.parse_args(argv)
+    if a.steps < 1 or a.repeats < 1 or a.warmup_steps < 0:
+        ap.error("--steps and --repeats must be >= 1 and --warmup-steps >= 0")
     device = resolve_device(a.device)
     if a.threads:
         torch.set_num_threads(a.threads)
@@ -191,26 +345,32 @@ def main(argv=None) -> int:
         f"fp32 matmul {MATMUL_N}^2: {peak:.1f} GFLOP/s on {device}, "
         f"{torch.get_num_threads()} threads"
     )
-    rows = []
+    cells = []
     for f in a.fields.split(","):
         for i in a.integrators.split(","):
             try:
-                rows.append(
-                    measure_cell(
+                cells.append(
+                    prepare_cell(
                         f,
                         i,
                         dataset,
                         train_rays,
-                        steps=a.steps,
                         device=device,
-                        peak_gflops=peak,
                         overrides=a.set,
+                        warmup_steps=a.warmup_steps,
+                        warmup_budget=a.warmup_budget,
                     )
                 )
             except Exception as e:  # report and go on: one broken cell must not hide the rest
-                rows.append({"field": f, "integrator": i, "error": f"{type(e).__name__}: {e}"})
-            print(pd.DataFrame(rows[-1:]).to_string(index=False, header=len(rows) == 1))
-    df = pd.DataFrame(rows)
+                cells.append(
+                    {"field_name": f, "integ_name": i, "error": f"{type(e).__name__}: {e}"}
+                )
+    rows = measure_cells(
+        cells, dataset, steps=a.steps, repeats=a.repeats, device=device, peak_gflops=peak
+    )
+    # The matmul peak again after the cells: load from other processes shows as a change.
+    peak_after = matmul_gflops(device=device)
+    df = add_step_ratio(pd.DataFrame(rows), a.baseline)
     a.out.mkdir(parents=True, exist_ok=True)
     df.to_csv(a.out / "perf.csv", index=False)
     cols = [
@@ -219,6 +379,8 @@ def main(argv=None) -> int:
             "field",
             "integrator",
             "train_rays_per_s",
+            "step_ms",
+            f"step_vs_{a.baseline}",
             "render_ms_64",
             "render_ms_128",
             "peak_rss_mb",
@@ -235,12 +397,13 @@ def main(argv=None) -> int:
     md = (
         f"## Performance (nvs-perf)\n\nScene `{a.scene}` (64×64 training rays), device "
         f"{device}, {torch.get_num_threads()} torch threads; fp32 matmul {MATMUL_N}² "
-        f"measured at {peak:.1f} GFLOP/s. Training rays/s over {a.steps} steps after warm-up; "
-        "render ms for one full view (rays missing the scene box are not rendered); "
-        "achieved GFLOP/s = FLOPs of one training step (torch flop counter: matmuls, "
-        "forward + backward) / step time. Fields are measured as initialised: pruning, "
-        "occupancy updates and coarse-stage masks have not run yet, so empty-space skipping "
-        "is not in these numbers (trained cells' speeds are in the sweep tables)."
+        f"measured at {peak:.1f} GFLOP/s before the cells and {peak_after:.1f} after. "
+        f"Step time: the median of {a.repeats} interleaved rounds of {a.steps} steps per cell "
+        f"(after 2 untimed steps); `step_vs_{a.baseline}` divides it by the same field's "
+        f"{a.baseline} step from the same rounds. Render ms for one full view (rays missing "
+        "the scene box are not rendered); achieved GFLOP/s = FLOPs of one training step "
+        "(torch flop counter: matmuls, forward + backward) / step time. "
+        + state_note(a.warmup_steps, a.warmup_budget)
         + (f" Overrides: `{' '.join(a.set)}`." if a.set else "")
         + "\n\n"
         + table

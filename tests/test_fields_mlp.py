@@ -423,16 +423,3 @@ def test_fourier_invert_optical_depth_solves_lambda_equals_tau():
     assert resid.max().item() <= 2 * INVERT_TAU_TOL
     torch.testing.assert_close(t[:, 0], near, atol=1e-6, rtol=0)  # τ = 0 -> near
     torch.testing.assert_close(t[:, -1], far, atol=1e-6, rtol=0)  # τ = Λ(far) -> far
-
-
-def test_fourier_optical_depth_chunked_no_grad_path_matches(monkeypatch):
-    import nvsbench.methods.fields.fourier as fourier
-
-    f = FourierSquare(AABB, n_features=6).double()
-    rays = _rays(9, seed=10)
-    t = 3 * torch.rand(9, 4, dtype=torch.float64)
-    full = f.optical_depth(rays, t).detach()
-    monkeypatch.setattr(fourier, "OPTICAL_DEPTH_CHUNK_ELEMENTS", 4 * 36 * 2)  # 2 rays a chunk
-    with torch.no_grad():
-        chunked = f.optical_depth(rays, t)
-    torch.testing.assert_close(chunked, full, rtol=1e-14, atol=1e-14)

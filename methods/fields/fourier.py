@@ -17,6 +17,20 @@ sum, the diagonal difference terms are exactly t and the off-diagonal pairs are 
     Λ(t) = ½ Σ_i w_i² t + ½ Σ_i w_i² F(2a_i, 2b_i) + Σ_{i<j} w_i w_j [F(a_i - a_j, b_i - b_j)
            + F(a_i + a_j, b_i + b_j)].
 
+Evaluation (:class:`FourierOpticalDepth`): for a term with slope c ≠ 0 the integral is
+(sin(c t + b) - sin b) / c, and with θ_i = a_i t + b_i the numerators are sin(θ_i ∓ θ_j) =
+s_i c_j ∓ c_i s_j (s = sin θ, c = cos θ). So all those terms together are one bilinear form
+
+    Σ_ij s_i(t) C_ij c_j(t) - Σ_ij s_i(0) C_ij c_j(0),
+    C_ij = w_i w_j (1 / (a_i - a_j) + 1 / (a_i + a_j)),
+
+per ray: N sines and cosines per point and a ``[N, N]`` matrix product, instead of N² cosines
+and sincs. The quotient form loses accuracy as 1/|c| when a slope is near 0, so terms with
+|c| · (box diagonal) < PAIR_SLOPE_MIN_PER_BOX leave C and are summed in the sinc form above
+(per ray, only those). C and the list of those terms depend only on the ray, so they are built
+once per batch of rays and serve every Λ query and Newton step of the inversion; the Newton
+step's σ = (Σ_i w_i c_i)² reuses the same cosines.
+
 Colour is not closed form (it need not be): a small MLP on the positional encoding of x̂ and
 the encoded view direction.
 """
@@ -49,9 +63,12 @@ INVERT_TAU_TOL = 1e-6
 INVERT_MAX_ITERS = 16
 INVERT_NOISE_ULPS = 16  # rounding floor of Λ, in units of eps · (scale of its terms)
 FREQUENCY_MODES = ("grid", "gaussian")
-# optical_depth without autograd works on ray chunks of at most this many [ray, t, term]
-# elements (4 MiB in float32, about one core's L2 here): memory-bound cosines stay in cache.
-OPTICAL_DEPTH_CHUNK_ELEMENTS = 2**20
+# A term of Λ with slope c joins the bilinear form only when |c| · (box diagonal) is at least
+# this (radians over the box): its quotient form's rounding error, ~eps · |phase| / |c|, is then
+# no larger than the sinc form's, ~eps · |phase| · t, for rays of about a box diagonal or
+# longer (the scenes' cameras sit ~2 diagonals out). The rest (~5 % of the terms for the
+# Gaussian frequencies of fourier15 / fourier_square on lego_truck) use the sinc form.
+PAIR_SLOPE_MIN_PER_BOX = 1.0
 
 
 class _Sinc(torch.autograd.Function):
@@ -205,6 +222,11 @@ class FourierSquare(Field):
         b = torch.addmm(self.v, rays.origins * scale + shift, self.u.T)
         return a, b
 
+    def optical_depth_along(self, rays: Rays) -> FourierOpticalDepth:
+        """Exact Λ along ``rays``: the per-ray bilinear form built once for several queries
+        and inversions (differentiable in w, v, u)."""
+        return FourierOpticalDepth(self, rays)
+
     def optical_depth(self, rays: Rays, t: Tensor) -> Tensor:
         """Exact Λ(t) = ∫_0^t σ(o + s d) ds.
 
@@ -213,87 +235,16 @@ class FourierSquare(Field):
             t: ``[n_rays, n]`` ray parameters (≥ 0 for a monotone Λ).
 
         Returns:
-            ``[n_rays, n]``. Cost and memory: ``n_rays · n · N²`` cosines.
+            ``[n_rays, n]``. Cost: ``n_rays · n · N`` sines and cosines, an ``[N, N]`` matrix
+            product per ray and point, and the sinc form of the few near-zero-slope terms.
         """
-        if t.ndim != 2 or t.shape[0] != len(rays):
-            raise ValueError(
-                f"FourierSquare.optical_depth: t must be [n_rays={len(rays)}, n], "
-                f"got {tuple(t.shape)}"
-            )
-        a, b = self.ray_phases(rays)
-        w = self.w.to(t.dtype)
-        i, j = self._pair_i, self._pair_j
-        # Terms q: N diagonal sums, then the i<j differences and sums. [n_rays, Q] each.
-        slope = torch.cat([2 * a, a[:, i] - a[:, j], a[:, i] + a[:, j]], dim=-1)
-        offset = torch.cat([2 * b, b[:, i] - b[:, j], b[:, i] + b[:, j]], dim=-1)
-        wij = w[i] * w[j]
-        coef = torch.cat([0.5 * w * w, wij, wij])  # [Q]
-        linear = 0.5 * (w * w).sum() * t
-        n_rays, n, q = t.shape[0], t.shape[1], coef.shape[0]
-        if torch.is_grad_enabled() or n_rays * n * q <= OPTICAL_DEPTH_CHUNK_ELEMENTS:
-            terms = integral_cos(slope[:, None, :], offset[:, None, :], t[..., None])
-            return linear + terms @ coef  # terms: [n_rays, n, Q]
-        # Without autograd (inversion, evaluation) rays go in chunks whose [rays, n, Q] terms
-        # stay cache-sized: the same numbers, less memory traffic.
-        step = max(1, OPTICAL_DEPTH_CHUNK_ELEMENTS // (n * q))
-        out = torch.empty_like(t)
-        for start in range(0, n_rays, step):
-            sl = slice(start, start + step)
-            terms = integral_cos(slope[sl, None, :], offset[sl, None, :], t[sl, :, None])
-            out[sl] = linear[sl] + terms @ coef
-        return out
+        return self.optical_depth_along(rays)(t)
 
     @torch.no_grad()
     def invert_optical_depth(self, rays: Rays, tau: Tensor, near: Tensor, far: Tensor) -> Tensor:
-        """t ``[n_rays, m]`` in [near, far] with Λ(t) - Λ(near) = τ (no gradient).
-
-        Args:
-            rays: ``n_rays`` rays.
-            tau: ``[n_rays, m]`` targets in [0, Λ(far) - Λ(near)].
-            near, far: ``[n_rays]`` bracket.
-
-        Safeguarded Newton on the exact Λ with the exact derivative σ; targets beyond the
-        bracket's optical depth return ``far``.
-        """
-        if (
-            tau.ndim != 2
-            or tau.shape[0] != len(rays)
-            or near.shape != (len(rays),)
-            or far.shape != near.shape
-        ):
-            raise ValueError(
-                f"invert_optical_depth: tau must be [n_rays={len(rays)}, m] and near/far "
-                f"[n_rays]; got {tuple(tau.shape)}, {tuple(near.shape)}, {tuple(far.shape)}"
-            )
-        lam_near = self.optical_depth(rays, near[:, None])
-        a = near[:, None].expand_as(tau).clone()
-        b = far[:, None].expand_as(tau).clone()
-        lam_a = torch.zeros_like(tau)
-        lam_b = (self.optical_depth(rays, far[:, None]) - lam_near).expand_as(tau).clone()
-        denom = (lam_b - lam_a).clamp_min(torch.finfo(tau.dtype).tiny)
-        t = a + (b - a) * ((tau - lam_a) / denom).clamp(0.0, 1.0)  # secant start
-        # Λ's rounding error grows with the magnitude of its terms, Σ_q |coef_q| t ≤ 2 Σ w² t:
-        # below that floor the residual is noise, and chasing it would only bisect away.
-        w2 = (self.w * self.w).sum()
-        tol = INVERT_TAU_TOL + INVERT_NOISE_ULPS * torch.finfo(tau.dtype).eps * 2 * w2 * b
-        step_old = b - a  # rtsafe (Numerical Recipes): bisect where Newton would leave the
-        for _ in range(INVERT_MAX_ITERS):  # bracket or not halve its step
-            lam = self.optical_depth(rays, t) - lam_near
-            resid = lam - tau
-            done = resid.abs() <= tol
-            if bool(done.all()):
-                break
-            below = resid < 0
-            a = torch.where(below, t, a)
-            b = torch.where(below, b, t)
-            sigma = self.density(rays.at(t))
-            step = resid / sigma.clamp_min(torch.finfo(tau.dtype).tiny)
-            newton = t - step
-            take = (sigma > 0) & (newton > a) & (newton < b) & (2 * step.abs() <= step_old)
-            t_new = torch.where(done, t, torch.where(take, newton, 0.5 * (a + b)))
-            step_old = (t_new - t).abs()
-            t = t_new
-        return t
+        """t ``[n_rays, m]`` in [near, far] with Λ(t) - Λ(near) = τ (no gradient); see
+        :meth:`FourierOpticalDepth.invert`."""
+        return self.optical_depth_along(rays).invert(tau, near, far)
 
     # -- training hooks --------------------------------------------------------------------
     def param_groups(self, lr: float) -> list[dict]:
@@ -306,8 +257,138 @@ class FourierSquare(Field):
         ]
 
 
+class FourierOpticalDepth:
+    """Λ of a :class:`FourierSquare` along fixed rays (see the module docstring).
+
+    Built once per batch of rays: the phases' slopes and offsets ``a, b`` ``[n_rays, N]``, the
+    bilinear matrices ``C`` ``[n_rays, N, N]`` and their value at t = 0, and the list of
+    near-zero-slope terms (ray index, slope, offset, coefficient) summed in the sinc form.
+    Differentiable in the field's parameters through all of them.
+    """
+
+    def __init__(self, field: FourierSquare, rays: Rays):
+        self.rays = rays
+        a, b = field.ray_phases(rays)  # [n_rays, N]
+        w = field.w.to(a.dtype)
+        self.a, self.b, self.w = a, b, w
+        self.w2 = (w * w).sum()
+        diag = (field.aabb[1] - field.aabb[0]).norm().to(a.dtype)
+        slope_min = PAIR_SLOPE_MIN_PER_BOX / diag
+        # Full-matrix form of the pair sum: entry (i, j) carries 1/(a_i - a_j) and
+        # 1/(a_i + a_j); i = j of the difference is the linear term ½ Σ w² t (slope 0).
+        diff = a[:, :, None] - a[:, None, :]  # [n_rays, N, N]
+        summ = a[:, :, None] + a[:, None, :]
+        big_d = diff.abs() >= slope_min
+        big_s = summ.abs() >= slope_min
+        one = torch.ones_like(diff)
+        inv = torch.where(big_d, 1.0 / torch.where(big_d, diff, one), 0.0) + torch.where(
+            big_s, 1.0 / torch.where(big_s, summ, one), 0.0
+        )
+        self.C = (w[:, None] * w[None, :]) * inv  # [n_rays, N, N]
+        self.C_abs_sum = self.C.detach().abs().sum((-2, -1))  # [n_rays]: scale of its rounding
+        self.bilinear_0 = self._bilinear(torch.sin(b)[:, None, :], torch.cos(b)[:, None, :])[:, 0]
+        # The terms left out of C, in the sinc form: q runs over the N diagonal sums (slope
+        # 2 a_i), then the i < j differences and sums, as the triangle of the pair sum.
+        i, j = field._pair_i, field._pair_j
+        slope = torch.cat([2 * a, a[:, i] - a[:, j], a[:, i] + a[:, j]], dim=-1)  # [n_rays, Q]
+        offset = torch.cat([2 * b, b[:, i] - b[:, j], b[:, i] + b[:, j]], dim=-1)
+        wij = w[i] * w[j]
+        coef = torch.cat([0.5 * w * w, wij, wij])  # [Q]
+        ray, q = (slope.detach().abs() < slope_min).nonzero(as_tuple=True)
+        self.small_ray = ray  # [n_small]
+        self.small_slope = slope[ray, q]
+        self.small_offset = offset[ray, q]
+        self.small_coef = coef[q]
+
+    def _bilinear(self, s: Tensor, c: Tensor) -> Tensor:
+        """Σ_ij s_i C_ij c_j for ``s, c`` ``[n_rays, n, N]`` → ``[n_rays, n]``."""
+        return (torch.bmm(s, self.C) * c).sum(-1)
+
+    def _lam_cos(self, t: Tensor) -> tuple[Tensor, Tensor]:
+        """(Λ(t) ``[n_rays, n]``, cos θ(t) ``[n_rays, n, N]``)."""
+        if t.ndim != 2 or t.shape[0] != len(self.rays):
+            raise ValueError(
+                f"FourierSquare.optical_depth: t must be [n_rays={len(self.rays)}, n], "
+                f"got {tuple(t.shape)}"
+            )
+        theta = torch.addcmul(self.b[:, None, :], self.a[:, None, :], t[..., None])
+        cos = torch.cos(theta)
+        lam = 0.5 * self.w2 * t + self._bilinear(torch.sin(theta), cos) - self.bilinear_0[:, None]
+        if self.small_ray.numel():
+            terms = integral_cos(
+                self.small_slope[:, None], self.small_offset[:, None], t[self.small_ray]
+            )  # [n_small, n]
+            lam = lam.index_add(0, self.small_ray, terms * self.small_coef[:, None])
+        return lam, cos
+
+    def __call__(self, t: Tensor) -> Tensor:
+        """Λ(t) = ∫_0^t σ from each ray's origin, ``t`` ``[n_rays, n]`` → ``[n_rays, n]``."""
+        return self._lam_cos(t)[0]
+
+    @torch.no_grad()
+    def invert(self, tau: Tensor, near: Tensor, far: Tensor) -> Tensor:
+        """t ``[n_rays, m]`` in [near, far] with Λ(t) - Λ(near) = τ (no gradient).
+
+        Args:
+            tau: ``[n_rays, m]`` targets in [0, Λ(far) - Λ(near)].
+            near, far: ``[n_rays]`` bracket.
+
+        Safeguarded Newton on the exact Λ with the exact derivative σ = (Σ w_i cos θ_i)², all
+        targets of a ray at once; it stops when every residual is below INVERT_TAU_TOL (or
+        Λ's rounding floor) or after INVERT_MAX_ITERS steps. Targets beyond the bracket's
+        optical depth return ``far``.
+        """
+        n_rays = len(self.rays)
+        if (
+            tau.ndim != 2
+            or tau.shape[0] != n_rays
+            or near.shape != (n_rays,)
+            or far.shape != near.shape
+        ):
+            raise ValueError(
+                f"invert_optical_depth: tau must be [n_rays={n_rays}, m] and near/far "
+                f"[n_rays]; got {tuple(tau.shape)}, {tuple(near.shape)}, {tuple(far.shape)}"
+            )
+        ends = self(torch.stack([near, far], dim=-1))
+        lam_near = ends[:, :1]
+        a = near[:, None].expand_as(tau).clone()
+        b = far[:, None].expand_as(tau).clone()
+        lam_a = torch.zeros_like(tau)
+        lam_b = (ends[:, 1:] - lam_near).expand_as(tau).clone()
+        tiny = torch.finfo(tau.dtype).tiny
+        denom = (lam_b - lam_a).clamp_min(tiny)
+        t = a + (b - a) * ((tau - lam_a) / denom).clamp(0.0, 1.0)  # secant start
+        # Λ's rounding error grows with the magnitude of its terms — Σ_q |coef_q| t ≤ 2 Σ w² t
+        # for the sinc-form terms, Σ |C_ij| for the bilinear form (|sin|, |cos| ≤ 1; measured
+        # in float32 ~5 ulps of it on fourier15 / fourier_square): below that floor the
+        # residual is noise, and chasing it would only bisect away.
+        scale = 2 * self.w2 * b + self.C_abs_sum[:, None]
+        tol = INVERT_TAU_TOL + INVERT_NOISE_ULPS * torch.finfo(tau.dtype).eps * scale
+        w = self.w
+        step_old = b - a  # rtsafe (Numerical Recipes): bisect where Newton would leave the
+        for _ in range(INVERT_MAX_ITERS):  # bracket or not halve its step
+            lam, cos = self._lam_cos(t)
+            resid = lam - lam_near - tau
+            done = resid.abs() <= tol
+            if bool(done.all()):
+                break
+            below = resid < 0
+            a = torch.where(below, t, a)
+            b = torch.where(below, b, t)
+            sigma = (cos @ w) ** 2
+            step = resid / sigma.clamp_min(tiny)
+            newton = t - step
+            take = (sigma > 0) & (newton > a) & (newton < b) & (2 * step.abs() <= step_old)
+            t_new = torch.where(done, t, torch.where(take, newton, 0.5 * (a + b)))
+            step_old = (t_new - t).abs()
+            t = t_new
+        return t
+
+
 __all__ = [
+    "FourierOpticalDepth",
     "FourierSquare",
+    "PAIR_SLOPE_MIN_PER_BOX",
     "GRID_FUNDAMENTAL",
     "INVERT_MAX_ITERS",
     "INVERT_TAU_TOL",

@@ -176,9 +176,9 @@ def time_steps(step, steps: int, device) -> float:
     return (time.perf_counter() - t0) / steps
 
 
-def measure_static(cell, dataset, *, device) -> dict:
+def measure_static(cell, dataset, *, device, render: bool = True) -> dict:
     """The per-cell figures that do not need interleaving: warm-up steps, FLOPs of one step,
-    peak memory, render times, evaluations per ray."""
+    peak memory, render times (NaN unless ``render``), evaluations per ray."""
     from torch.utils.flop_counter import FlopCounterMode
 
     field, integrator, step = cell["field"], cell["integrator"], cell["step"]
@@ -189,8 +189,10 @@ def measure_static(cell, dataset, *, device) -> dict:
             out = step()
         test = dataset.split("test")
         focal_64 = test.focal * 64 / test.width
-        ms64 = image_ms(field, integrator, test.poses[0], focal_64, 64, dataset.aabb, device)
-        ms128 = image_ms(field, integrator, test.poses[0], focal_64, 128, dataset.aabb, device)
+        ms64 = ms128 = float("nan")
+        if render:
+            ms64 = image_ms(field, integrator, test.poses[0], focal_64, 64, dataset.aabb, device)
+            ms128 = image_ms(field, integrator, test.poses[0], focal_64, 128, dataset.aabb, device)
     return {
         "render_ms_64": ms64,
         "render_ms_128": ms128,
@@ -202,14 +204,16 @@ def measure_static(cell, dataset, *, device) -> dict:
     }
 
 
-def measure_cells(cells, dataset, *, steps, repeats, device, peak_gflops) -> list[dict]:
+def measure_cells(
+    cells, dataset, *, steps, repeats, device, peak_gflops, render: bool = True
+) -> list[dict]:
     """Time every prepared cell: ``repeats`` rounds, each timing ``steps`` steps of every cell
     in turn (interleaved, so load from other processes hits all cells alike); a cell's step
     time is the median of its rounds. One failing cell is reported, not fatal."""
     rows, live = [], []
     for c in cells:
         try:
-            c["static"] = measure_static(c, dataset, device=device)
+            c["static"] = measure_static(c, dataset, device=device, render=render)
             c["times"] = []
             live.append(c)
         except Exception as e:  # one broken cell must not hide the rest
@@ -314,6 +318,7 @@ def main(argv=None) -> int:
         default="quadrature",
         help="integrator whose step time each field's other cells are divided by",
     )
+    ap.add_argument("--no-render", action="store_true", help="skip the full-view render timings")
     ap.add_argument("--device", default="auto")
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--cache-dir", default=".cache/datasets")
@@ -366,7 +371,13 @@ def main(argv=None) -> int:
                     {"field_name": f, "integ_name": i, "error": f"{type(e).__name__}: {e}"}
                 )
     rows = measure_cells(
-        cells, dataset, steps=a.steps, repeats=a.repeats, device=device, peak_gflops=peak
+        cells,
+        dataset,
+        steps=a.steps,
+        repeats=a.repeats,
+        device=device,
+        peak_gflops=peak,
+        render=not a.no_render,
     )
     # The matmul peak again after the cells: load from other processes shows as a change.
     peak_after = matmul_gflops(device=device)

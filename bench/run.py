@@ -140,6 +140,8 @@ def identity_config(cfg: DictConfig, device: str) -> dict:
     for k in NON_IDENTITY_KEYS:
         conf.pop(k, None)
     conf["field"].pop("steps", None)
+    if not conf.get("compile"):  # eager cells keep the hash they had before the key existed
+        conf.pop("compile", None)
     try:
         conf["train_steps"] = resolve_steps(cfg)
     except ValueError:  # reported when the cell trains, as that cell's failure
@@ -277,8 +279,10 @@ def run_cell(cfg: DictConfig) -> dict:
                 device=device,
                 time_limit_s=cfg.budget.get("time_limit_s"),
                 progress=resolve_progress(cfg.progress),
+                compile=bool(cfg.get("compile", False)),
             )
             timing["train_s"] = tr.train_s
+            timing["compile_s"] = tr.compile_s
             rec["train"] = {
                 "steps": steps,
                 "steps_done": tr.steps_done,

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 import torch
 from torch import Tensor
 
+from nvsbench.bench.compile import compile_for_training
 from nvsbench.bench.data import RayBatch, composite_render
 
 # Adam's epsilon: the PyTorch default is 1e-8; hash tables and grids with tiny gradients train
@@ -42,6 +43,7 @@ class TrainResult:
     density_evals_per_ray: float = 0.0
     color_evals_per_ray: float = 0.0
     stopped_by_time: bool = False
+    compile_s: float = 0.0  # torch.compile before the clock starts (bench.compile), not train_s
 
     @property
     def final_psnr(self) -> float:
@@ -95,6 +97,7 @@ def train_field(
     time_limit_s: float | None = None,
     progress: bool = False,
     log_every: int = 50,
+    compile: bool = False,
 ) -> TrainResult:
     """Train ``field_module`` with ``integrator`` on the rays of ``data``.
 
@@ -107,6 +110,7 @@ def train_field(
         lr, lr_final: learning rate at the start and (exponentially decayed) at the end.
         seed: seeds the batch order and the integrator's jitter.
         time_limit_s: stop early once training wall time exceeds it (``stopped_by_time``).
+        compile: torch.compile the field first (:mod:`nvsbench.bench.compile`), timed apart.
 
     Raises:
         TrainingDiverged: the loss became non-finite (step and loss recorded).
@@ -119,9 +123,18 @@ def train_field(
         raise ValueError("no training ray hits the scene box: check the dataset's aabb and poses")
     data = data.index(hit).to(device)
     field_module.to(device).train()
+    compile_s = compile_for_training(
+        field_module,
+        integrator,
+        data,
+        batch_rays=batch_rays,
+        device=device,
+        loss_fn=step_loss,
+        enabled=compile,
+    )
     gen = torch.Generator().manual_seed(seed)
     opt = make_optimizer(field_module, lr)
-    result = TrainResult()
+    result = TrainResult(compile_s=compile_s)
     dens = col = 0
     bar = None
     if progress:

@@ -16,6 +16,7 @@ cache_dir: .cache/datasets
 rerun: false          # true: rerun a completed cell (the old record moves to history/)
 threads: null         # torch threads; null = cores / n_jobs
 n_jobs: 1             # parallel workers of the launcher (sets the thread split)
+compile: false        # torch.compile the field (bench/compile.py); compile_s is recorded apart
 progress: auto        # tqdm bar with loss / PSNR / rays/s: auto = on a terminal, true, false
 eval:
   chunk_rays: 4096

@@ -20,6 +20,7 @@ import torch
 from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
+from nvsbench.bench.compile import compile_for_training
 from nvsbench.bench.data import rays_from_images
 from nvsbench.bench.evaluate import render_batch
 from nvsbench.bench.run import PeakMemory, resolve_device
@@ -127,9 +128,11 @@ def prepare_cell(
     overrides=(),
     warmup_steps=0,
     warmup_budget=None,
+    compiled=False,
 ):
     """A cell ready to time: its field (trained ``warmup`` steps first when asked, with the
-    harness's loop and schedule, seed 0), integrator, optimiser and a step closure."""
+    harness's loop and schedule, seed 0; compiled by :mod:`nvsbench.bench.compile` when
+    ``compiled``), integrator, optimiser and a step closure."""
     cfg = _compose(field_name, integ_name, overrides)
     torch.manual_seed(0)  # the same initial field every run (its opacity sets the work)
     field = instantiate(cfg.field.impl, aabb=np.asarray(dataset.aabb).tolist()).to(device)
@@ -152,6 +155,15 @@ def prepare_cell(
             device=device,
         )
         field.train()
+    compile_s = compile_for_training(
+        field,
+        integrator,
+        train_rays,
+        batch_rays=batch_rays,
+        device=device,
+        loss_fn=step_loss,
+        enabled=compiled,
+    )
     gen = torch.Generator().manual_seed(0)
     opt = make_optimizer(field, float(cfg.field.optim.lr))
     step = train_step_fn(field, integrator, train_rays, batch_rays, opt, gen)
@@ -163,6 +175,8 @@ def prepare_cell(
         "batch_rays": batch_rays,
         "step": step,
         "warmup_steps": warm,
+        "compiled": compiled,
+        "compile_s": compile_s,
     }
 
 
@@ -226,8 +240,22 @@ def measure_cells(
                 c["times"].append(time_steps(c["step"], steps, device))
             except Exception as e:
                 c["error"] = f"{type(e).__name__}: {e}"
+    # FLOPs are the same computation compiled or not; the flop counter sees only eager ops, so
+    # a compiled cell takes its eager twin's count when the run has one.
+    eager_flops = {
+        (c["field_name"], c["integ_name"]): c["static"]["flops"]
+        for c in live
+        if not c.get("compiled") and "error" not in c
+    }
     for c in cells:
-        row = {"field": c["field_name"], "integrator": c["integ_name"]}
+        if c.get("compiled") and "static" in c:
+            key = (c["field_name"], c["integ_name"])
+            c["static"]["flops"] = eager_flops.get(key, c["static"]["flops"])
+        row = {
+            "field": c["field_name"],
+            "integrator": c["integ_name"],
+            "compiled": c.get("compiled", False),
+        }
         if "error" in c:
             rows.append({**row, "error": c["error"]})
             continue
@@ -238,6 +266,7 @@ def measure_cells(
             {
                 **row,
                 "warmup_steps": c["warmup_steps"],
+                "compile_s": c["compile_s"],
                 "batch_rays": c["batch_rays"],
                 "train_rays_per_s": c["batch_rays"] / dt,
                 "step_ms": 1000 * dt,
@@ -261,8 +290,10 @@ def add_step_ratio(df: pd.DataFrame, baseline: str) -> pd.DataFrame:
     same run, interleaved rounds)."""
     if "step_ms" not in df or baseline not in set(df["integrator"]):
         return df
-    base = df[df["integrator"] == baseline].set_index("field")["step_ms"]
-    df[f"step_vs_{baseline}"] = df["step_ms"] / df["field"].map(base)
+    key = ["field", "compiled"] if "compiled" in df else ["field"]
+    base = df[df["integrator"] == baseline].set_index(key)["step_ms"]
+    ref = [base.get(tuple(k) if len(key) > 1 else k[0]) for k in df[key].itertuples(index=False)]
+    df[f"step_vs_{baseline}"] = df["step_ms"] / pd.Series(ref, index=df.index, dtype=float)
     return df
 
 
@@ -318,6 +349,12 @@ def main(argv=None) -> int:
         default="quadrature",
         help="integrator whose step time each field's other cells are divided by",
     )
+    ap.add_argument(
+        "--compile",
+        choices=["off", "on", "both"],
+        default="off",
+        help="torch.compile the fields (bench.compile) before timing; both: each cell twice",
+    )
     ap.add_argument("--no-render", action="store_true", help="skip the full-view render timings")
     ap.add_argument("--device", default="auto")
     ap.add_argument("--threads", type=int, default=None)
@@ -351,25 +388,31 @@ def main(argv=None) -> int:
         f"{torch.get_num_threads()} threads"
     )
     cells = []
-    for f in a.fields.split(","):
-        for i in a.integrators.split(","):
-            try:
-                cells.append(
-                    prepare_cell(
-                        f,
-                        i,
-                        dataset,
-                        train_rays,
-                        device=device,
-                        overrides=a.set,
-                        warmup_steps=a.warmup_steps,
-                        warmup_budget=a.warmup_budget,
-                    )
+    variants = {"off": [False], "on": [True], "both": [False, True]}[a.compile]
+    grid = [
+        (f, i, comp)
+        for f in a.fields.split(",")
+        for i in a.integrators.split(",")
+        for comp in variants
+    ]
+    for f, i, comp in grid:
+        try:
+            cells.append(
+                prepare_cell(
+                    f,
+                    i,
+                    dataset,
+                    train_rays,
+                    device=device,
+                    overrides=a.set,
+                    warmup_steps=a.warmup_steps,
+                    warmup_budget=a.warmup_budget,
+                    compiled=comp,
                 )
-            except Exception as e:  # report and go on: one broken cell must not hide the rest
-                cells.append(
-                    {"field_name": f, "integ_name": i, "error": f"{type(e).__name__}: {e}"}
-                )
+            )
+        except Exception as e:  # report and go on: one broken cell must not hide the rest
+            err = f"{type(e).__name__}: {e}"
+            cells.append({"field_name": f, "integ_name": i, "compiled": comp, "error": err})
     rows = measure_cells(
         cells,
         dataset,
@@ -389,6 +432,8 @@ def main(argv=None) -> int:
         for c in [
             "field",
             "integrator",
+            "compiled",
+            "compile_s",
             "train_rays_per_s",
             "step_ms",
             f"step_vs_{a.baseline}",

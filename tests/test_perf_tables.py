@@ -1,0 +1,39 @@
+"""nvs-perf's table logic: step ratios against the baseline integrator, warm-up step choice."""
+
+import pandas as pd
+import pytest
+from omegaconf import OmegaConf
+
+from nvsbench.bench.perf import add_step_ratio, state_note, warm_up_steps
+
+
+def test_step_ratio_is_per_field_and_compile_variant():
+    df = pd.DataFrame(
+        {
+            "field": ["a", "a", "a", "a", "b", "b"],
+            "integrator": ["quadrature", "ours", "quadrature", "ours", "quadrature", "ours"],
+            "compiled": [False, False, True, True, False, False],
+            "step_ms": [10.0, 20.0, 5.0, 15.0, 4.0, 2.0],
+        }
+    )
+    out = add_step_ratio(df, "quadrature")
+    assert out["step_vs_quadrature"].tolist() == [1.0, 2.0, 1.0, 3.0, 1.0, 0.5]
+
+
+def test_step_ratio_without_baseline_leaves_table_alone():
+    df = pd.DataFrame({"field": ["a"], "integrator": ["ours"], "step_ms": [1.0]})
+    assert "step_vs_quadrature" not in add_step_ratio(df, "quadrature")
+
+
+def test_warm_up_steps_from_budget_and_clear_error():
+    cfg = OmegaConf.create({"field": {"name": "f", "steps": {"quick": 200, "smoke": 20}}})
+    assert warm_up_steps(cfg, 7, None) == 7
+    assert warm_up_steps(cfg, 7, "quick") == 200
+    with pytest.raises(ValueError, match="no steps.paper.*quick"):
+        warm_up_steps(cfg, 0, "paper")
+
+
+def test_state_note_names_the_state():
+    assert "as initialised" in state_note(0, None)
+    assert "50 warm-up" in state_note(50, None)
+    assert "`quick` budget" in state_note(0, "quick")

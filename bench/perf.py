@@ -20,6 +20,7 @@ import torch
 from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
+from nvsbench.bench.compile import compile_for_training
 from nvsbench.bench.data import rays_from_images
 from nvsbench.bench.evaluate import render_batch
 from nvsbench.bench.run import PeakMemory, resolve_device
@@ -96,64 +97,226 @@ def image_ms(field, integrator, pose, focal_64: float, size: int, aabb, device) 
     return 1000 * (time.perf_counter() - t0)
 
 
-def measure_cell(
-    field_name, integ_name, dataset, train_rays, *, steps, device, peak_gflops, overrides=()
-):
-    from torch.utils.flop_counter import FlopCounterMode
-
+def _compose(field_name, integ_name, overrides=()):
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        cfg = compose(
+        return compose(
             "bench", overrides=[f"field={field_name}", f"integrator={integ_name}", *overrides]
         )
+
+
+def warm_up_steps(cfg, warmup_steps: int, warmup_budget: str | None) -> int:
+    """Training steps before timing: ``warmup_steps``, or the field's steps of ``warmup_budget``
+    (``field.steps.<budget>``, the state a sweep at that budget ends in)."""
+    if warmup_budget:
+        steps = cfg.field.get("steps", {}).get(warmup_budget)
+        if steps is None:
+            raise ValueError(
+                f"--warmup-budget {warmup_budget!r}: field {cfg.field.name} has no "
+                f"steps.{warmup_budget}; choose one of {sorted(cfg.field.get('steps', {}))}"
+            )
+        return int(steps)
+    return int(warmup_steps)
+
+
+def prepare_cell(
+    field_name,
+    integ_name,
+    dataset,
+    train_rays,
+    *,
+    device,
+    overrides=(),
+    warmup_steps=0,
+    warmup_budget=None,
+    compiled=False,
+):
+    """A cell ready to time: its field (trained ``warmup`` steps first when asked, with the
+    harness's loop and schedule, seed 0; compiled by :mod:`nvsbench.bench.compile` when
+    ``compiled``), integrator, optimiser and a step closure."""
+    cfg = _compose(field_name, integ_name, overrides)
     torch.manual_seed(0)  # the same initial field every run (its opacity sets the work)
     field = instantiate(cfg.field.impl, aabb=np.asarray(dataset.aabb).tolist()).to(device)
     integrator = instantiate(cfg.integrator.impl)
     batch_rays = int(cfg.field.optim.batch_rays)
+    warm = warm_up_steps(cfg, warmup_steps, warmup_budget)
+    if warm > 0:
+        from nvsbench.bench.train import train_field
+
+        lr_final = cfg.field.optim.get("lr_final")
+        train_field(
+            field,
+            integrator,
+            train_rays,
+            steps=warm,
+            batch_rays=batch_rays,
+            lr=float(cfg.field.optim.lr),
+            lr_final=None if lr_final is None else float(lr_final),
+            seed=0,
+            device=device,
+        )
+        field.train()
+    compile_s = compile_for_training(
+        field,
+        integrator,
+        train_rays,
+        batch_rays=batch_rays,
+        device=device,
+        loss_fn=step_loss,
+        enabled=compiled,
+    )
     gen = torch.Generator().manual_seed(0)
     opt = make_optimizer(field, float(cfg.field.optim.lr))
     step = train_step_fn(field, integrator, train_rays, batch_rays, opt, gen)
+    return {
+        "field_name": field_name,
+        "integ_name": integ_name,
+        "field": field,
+        "integrator": integrator,
+        "batch_rays": batch_rays,
+        "step": step,
+        "warmup_steps": warm,
+        "compiled": compiled,
+        "compile_s": compile_s,
+    }
+
+
+def time_steps(step, steps: int, device) -> float:
+    """Mean seconds of one call of ``step`` over ``steps`` calls."""
+    _sync(device)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        step()
+    _sync(device)
+    return (time.perf_counter() - t0) / steps
+
+
+def measure_static(cell, dataset, *, device, render: bool = True) -> dict:
+    """The per-cell figures that do not need interleaving: warm-up steps, FLOPs of one step,
+    peak memory, render times (NaN unless ``render``), evaluations per ray."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    field, integrator, step = cell["field"], cell["integrator"], cell["step"]
     with PeakMemory() as mem:
         for _ in range(2):  # warm-up
             step()
         with FlopCounterMode(display=False) as fc:
             out = step()
-        flops = fc.get_total_flops()
-        _sync(device)
-        t0 = time.perf_counter()
-        for _ in range(steps):
-            out = step()
-        _sync(device)
-        dt = (time.perf_counter() - t0) / steps
         test = dataset.split("test")
-        ms64 = image_ms(
-            field, integrator, test.poses[0], test.focal * 64 / test.width, 64, dataset.aabb, device
-        )
-        ms128 = image_ms(
-            field,
-            integrator,
-            test.poses[0],
-            test.focal * 64 / test.width,
-            128,
-            dataset.aabb,
-            device,
-        )
-    gflops = flops / dt / 1e9
+        focal_64 = test.focal * 64 / test.width
+        ms64 = ms128 = float("nan")
+        if render:
+            ms64 = image_ms(field, integrator, test.poses[0], focal_64, 64, dataset.aabb, device)
+            ms128 = image_ms(field, integrator, test.poses[0], focal_64, 128, dataset.aabb, device)
     return {
-        "field": field_name,
-        "integrator": integ_name,
-        "batch_rays": batch_rays,
-        "train_rays_per_s": batch_rays / dt,
-        "step_ms": 1000 * dt,
         "render_ms_64": ms64,
         "render_ms_128": ms128,
         "peak_rss_mb": mem.peak / 2**20,
         "params": sum(p.numel() for p in field.parameters()),
         "density_evals_per_ray": out.density_evals_per_ray,
         "color_evals_per_ray": out.color_evals_per_ray,
-        "step_gflop": flops / 1e9,
-        "achieved_gflops": gflops,
-        "frac_of_matmul_peak": gflops / peak_gflops,
+        "flops": fc.get_total_flops(),
     }
+
+
+def measure_cells(
+    cells, dataset, *, steps, repeats, device, peak_gflops, render: bool = True
+) -> list[dict]:
+    """Time every prepared cell: ``repeats`` rounds, each timing ``steps`` steps of every cell
+    in turn (interleaved, so load from other processes hits all cells alike); a cell's step
+    time is the median of its rounds. One failing cell is reported, not fatal."""
+    rows, live = [], []
+    for c in cells:
+        try:
+            c["static"] = measure_static(c, dataset, device=device, render=render)
+            c["times"] = []
+            live.append(c)
+        except Exception as e:  # one broken cell must not hide the rest
+            c["error"] = f"{type(e).__name__}: {e}"
+    for _ in range(repeats):
+        for c in live:
+            if "error" in c:
+                continue
+            try:
+                c["times"].append(time_steps(c["step"], steps, device))
+            except Exception as e:
+                c["error"] = f"{type(e).__name__}: {e}"
+    # FLOPs are the same computation compiled or not; the flop counter sees only eager ops, so
+    # a compiled cell takes its eager twin's count when the run has one.
+    eager_flops = {
+        (c["field_name"], c["integ_name"]): c["static"]["flops"]
+        for c in live
+        if not c.get("compiled") and "error" not in c
+    }
+    for c in cells:
+        if c.get("compiled") and "static" in c:
+            key = (c["field_name"], c["integ_name"])
+            c["static"]["flops"] = eager_flops.get(key, c["static"]["flops"])
+        row = {
+            "field": c["field_name"],
+            "integrator": c["integ_name"],
+            "compiled": c.get("compiled", False),
+        }
+        if "error" in c:
+            rows.append({**row, "error": c["error"]})
+            continue
+        st = c["static"]
+        dt = float(np.median(c["times"]))
+        gflops = st["flops"] / dt / 1e9
+        rows.append(
+            {
+                **row,
+                "warmup_steps": c["warmup_steps"],
+                "compile_s": c["compile_s"],
+                "batch_rays": c["batch_rays"],
+                "train_rays_per_s": c["batch_rays"] / dt,
+                "step_ms": 1000 * dt,
+                "step_ms_spread": 1000 * (max(c["times"]) - min(c["times"])),
+                "render_ms_64": st["render_ms_64"],
+                "render_ms_128": st["render_ms_128"],
+                "peak_rss_mb": st["peak_rss_mb"],
+                "params": st["params"],
+                "density_evals_per_ray": st["density_evals_per_ray"],
+                "color_evals_per_ray": st["color_evals_per_ray"],
+                "step_gflop": st["flops"] / 1e9,
+                "achieved_gflops": gflops,
+                "frac_of_matmul_peak": gflops / peak_gflops,
+            }
+        )
+    return rows
+
+
+def add_step_ratio(df: pd.DataFrame, baseline: str) -> pd.DataFrame:
+    """``step_vs_<baseline>``: each cell's step time over its field's ``baseline`` cell's (the
+    same run, interleaved rounds)."""
+    if "step_ms" not in df or baseline not in set(df["integrator"]):
+        return df
+    key = ["field", "compiled"] if "compiled" in df else ["field"]
+    base = df[df["integrator"] == baseline].set_index(key)["step_ms"]
+    ref = [base.get(tuple(k) if len(key) > 1 else k[0]) for k in df[key].itertuples(index=False)]
+    df[f"step_vs_{baseline}"] = df["step_ms"] / pd.Series(ref, index=df.index, dtype=float)
+    return df
+
+
+def state_note(warmup_steps: int, warmup_budget: str | None) -> str:
+    """The sentence that says which field state a table shows."""
+    if warmup_budget:
+        return (
+            f"Fields are measured trained: each cell first runs its field's `{warmup_budget}` "
+            "budget of steps (the harness's loop, schedule and seed 0), so pruning, occupancy "
+            "updates and coarse-stage masks are in these numbers as a sweep at that budget "
+            "ends."
+        )
+    if warmup_steps > 0:
+        return (
+            f"Fields are measured after {warmup_steps} warm-up training steps (the harness's "
+            "loop and seed 0, schedules scaled to those steps), so pruning and occupancy "
+            "updates that ran by then are in these numbers."
+        )
+    return (
+        "Fields are measured as initialised: pruning, occupancy updates and coarse-stage "
+        "masks have not run yet, so empty-space skipping is not in these numbers (use "
+        "`--warmup-budget quick` for the trained state a sweep sees)."
+    )
 
 
 def main(argv=None) -> int:
@@ -161,7 +324,38 @@ def main(argv=None) -> int:
     ap.add_argument("--fields", default=ALL_FIELDS)
     ap.add_argument("--integrators", default=ALL_INTEGRATORS)
     ap.add_argument("--scene", default="lego_truck")
-    ap.add_argument("--steps", type=int, default=10, help="timed training steps per cell")
+    ap.add_argument("--steps", type=int, default=5, help="timed training steps per cell and round")
+    ap.add_argument(
+        "--repeats",
+        type=int,
+        default=3,
+        help="rounds over all cells (interleaved); a cell's step time is its median round",
+    )
+    ap.add_argument(
+        "--warmup-steps",
+        type=int,
+        default=0,
+        help="train each field this many steps before timing (0: as initialised)",
+    )
+    ap.add_argument(
+        "--warmup-budget",
+        default=None,
+        metavar="BUDGET",
+        help="train each field its steps of this budget (e.g. quick) before timing: the state "
+        "a sweep at that budget ends in (overrides --warmup-steps)",
+    )
+    ap.add_argument(
+        "--baseline",
+        default="quadrature",
+        help="integrator whose step time each field's other cells are divided by",
+    )
+    ap.add_argument(
+        "--compile",
+        choices=["off", "on", "both"],
+        default="off",
+        help="torch.compile the fields (bench.compile) before timing; both: each cell twice",
+    )
+    ap.add_argument("--no-render", action="store_true", help="skip the full-view render timings")
     ap.add_argument("--device", default="auto")
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--cache-dir", default=".cache/datasets")
@@ -175,6 +369,8 @@ def main(argv=None) -> int:
         "--set integrator.impl.n_density=32 (repeatable)",
     )
     a = ap.parse_args(argv)
+    if a.steps < 1 or a.repeats < 1 or a.warmup_steps < 0:
+        ap.error("--steps and --repeats must be >= 1 and --warmup-steps >= 0")
     device = resolve_device(a.device)
     if a.threads:
         torch.set_num_threads(a.threads)
@@ -191,26 +387,44 @@ def main(argv=None) -> int:
         f"fp32 matmul {MATMUL_N}^2: {peak:.1f} GFLOP/s on {device}, "
         f"{torch.get_num_threads()} threads"
     )
-    rows = []
-    for f in a.fields.split(","):
-        for i in a.integrators.split(","):
-            try:
-                rows.append(
-                    measure_cell(
-                        f,
-                        i,
-                        dataset,
-                        train_rays,
-                        steps=a.steps,
-                        device=device,
-                        peak_gflops=peak,
-                        overrides=a.set,
-                    )
+    cells = []
+    variants = {"off": [False], "on": [True], "both": [False, True]}[a.compile]
+    grid = [
+        (f, i, comp)
+        for f in a.fields.split(",")
+        for i in a.integrators.split(",")
+        for comp in variants
+    ]
+    for f, i, comp in grid:
+        try:
+            cells.append(
+                prepare_cell(
+                    f,
+                    i,
+                    dataset,
+                    train_rays,
+                    device=device,
+                    overrides=a.set,
+                    warmup_steps=a.warmup_steps,
+                    warmup_budget=a.warmup_budget,
+                    compiled=comp,
                 )
-            except Exception as e:  # report and go on: one broken cell must not hide the rest
-                rows.append({"field": f, "integrator": i, "error": f"{type(e).__name__}: {e}"})
-            print(pd.DataFrame(rows[-1:]).to_string(index=False, header=len(rows) == 1))
-    df = pd.DataFrame(rows)
+            )
+        except Exception as e:  # report and go on: one broken cell must not hide the rest
+            err = f"{type(e).__name__}: {e}"
+            cells.append({"field_name": f, "integ_name": i, "compiled": comp, "error": err})
+    rows = measure_cells(
+        cells,
+        dataset,
+        steps=a.steps,
+        repeats=a.repeats,
+        device=device,
+        peak_gflops=peak,
+        render=not a.no_render,
+    )
+    # The matmul peak again after the cells: load from other processes shows as a change.
+    peak_after = matmul_gflops(device=device)
+    df = add_step_ratio(pd.DataFrame(rows), a.baseline)
     a.out.mkdir(parents=True, exist_ok=True)
     df.to_csv(a.out / "perf.csv", index=False)
     cols = [
@@ -218,7 +432,11 @@ def main(argv=None) -> int:
         for c in [
             "field",
             "integrator",
+            "compiled",
+            "compile_s",
             "train_rays_per_s",
+            "step_ms",
+            f"step_vs_{a.baseline}",
             "render_ms_64",
             "render_ms_128",
             "peak_rss_mb",
@@ -235,12 +453,13 @@ def main(argv=None) -> int:
     md = (
         f"## Performance (nvs-perf)\n\nScene `{a.scene}` (64×64 training rays), device "
         f"{device}, {torch.get_num_threads()} torch threads; fp32 matmul {MATMUL_N}² "
-        f"measured at {peak:.1f} GFLOP/s. Training rays/s over {a.steps} steps after warm-up; "
-        "render ms for one full view (rays missing the scene box are not rendered); "
-        "achieved GFLOP/s = FLOPs of one training step (torch flop counter: matmuls, "
-        "forward + backward) / step time. Fields are measured as initialised: pruning, "
-        "occupancy updates and coarse-stage masks have not run yet, so empty-space skipping "
-        "is not in these numbers (trained cells' speeds are in the sweep tables)."
+        f"measured at {peak:.1f} GFLOP/s before the cells and {peak_after:.1f} after. "
+        f"Step time: the median of {a.repeats} interleaved rounds of {a.steps} steps per cell "
+        f"(after 2 untimed steps); `step_vs_{a.baseline}` divides it by the same field's "
+        f"{a.baseline} step from the same rounds. Render ms for one full view (rays missing "
+        "the scene box are not rendered); achieved GFLOP/s = FLOPs of one training step "
+        "(torch flop counter: matmuls, forward + backward) / step time. "
+        + state_note(a.warmup_steps, a.warmup_budget)
         + (f" Overrides: `{' '.join(a.set)}`." if a.set else "")
         + "\n\n"
         + table

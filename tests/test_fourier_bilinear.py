@@ -13,7 +13,7 @@ from nvsbench.methods.fields.fourier import (
     FourierSquare,
     integral_cos,
 )
-from nvsbench.methods.integrators.inversion import invert_bisection
+from nvsbench.methods.numerics.bisection import invert_bisection
 from nvsbench.methods.rays import Rays
 
 AABB = [[-1.0, -1.5, -0.5], [1.0, 0.5, 1.5]]  # not the unit cube: the box scale matters

@@ -45,7 +45,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from nvsbench.methods.encodings.positional import PositionalEncoding
-from nvsbench.methods.fields.base import ClosedFormRayOpticalDepth, Field, flat_points
+from nvsbench.methods.fields.base import Field, RayOpticalDepth, flat_points
 from nvsbench.methods.networks import MLPTrunk
 from nvsbench.methods.rays import Rays
 
@@ -224,7 +224,8 @@ class FourierSquare(Field):
 
     def optical_depth_along(self, rays: Rays) -> FourierOpticalDepth:
         """Exact Λ along ``rays``: the per-ray bilinear form built once for several queries
-        and inversions (differentiable in w, v, u)."""
+        and inversions (differentiable in w, v, u); the
+        :class:`~methods.fields.base.ExactOpticalDepth` capability."""
         return FourierOpticalDepth(self, rays)
 
     def optical_depth(self, rays: Rays, t: Tensor) -> Tensor:
@@ -239,11 +240,6 @@ class FourierSquare(Field):
             product per ray and point, and the sinc form of the few near-zero-slope terms.
         """
         return self.optical_depth_along(rays)(t)
-
-    def optical_depth_along(self, rays: Rays) -> ClosedFormRayOpticalDepth:
-        """Λ along ``rays`` (:meth:`optical_depth`), inverted by :meth:`invert_optical_depth`:
-        the :class:`~methods.fields.base.ExactOpticalDepth` capability."""
-        return ClosedFormRayOpticalDepth(self, rays)
 
     @torch.no_grad()
     def invert_optical_depth(self, rays: Rays, tau: Tensor, near: Tensor, far: Tensor) -> Tensor:
@@ -262,7 +258,7 @@ class FourierSquare(Field):
         ]
 
 
-class FourierOpticalDepth:
+class FourierOpticalDepth(RayOpticalDepth):
     """Λ of a :class:`FourierSquare` along fixed rays (see the module docstring).
 
     Built once per batch of rays: the phases' slopes and offsets ``a, b`` ``[n_rays, N]``, the
@@ -272,7 +268,7 @@ class FourierOpticalDepth:
     """
 
     def __init__(self, field: FourierSquare, rays: Rays):
-        self.rays = rays
+        super().__init__(rays)
         a, b = field.ray_phases(rays)  # [n_rays, N]
         w = field.w.to(a.dtype)
         self.a, self.b, self.w = a, b, w

@@ -18,12 +18,11 @@ import tempfile
 import time
 from importlib import metadata
 from pathlib import Path
+from typing import TypedDict
 
 RECORD_NAME = "result.json"
 # Bumped when the record layout changes; reports refuse records of another major version.
 SCHEMA_VERSION = 1
-REQUIRED_KEYS = ("schema_version", "status", "cell", "config", "config_hash", "seed")
-REQUIRED_OK_KEYS = ("metrics", "timing")
 STATUS_OK, STATUS_FAILED = "ok", "failed"
 PACKAGES = (
     "torch",
@@ -39,6 +38,111 @@ PACKAGES = (
 )
 
 
+# The record's schema. TypedDicts, so a record stays the plain JSON object it is on disk (reports
+# and scripts index it like any dict) while its keys and types are declared in one place.
+class GitInfo(TypedDict):
+    commit: str | None  # HEAD, 40 hex digits
+    dirty: bool | None  # uncommitted changes to tracked files
+
+
+class DatasetInfo(TypedDict):
+    root: str  # the dataset folder's name (its config hash for generated scenes)
+    n_train: int
+    n_test: int  # test views evaluated (the budget's test_views)
+    resolution: list[int]  # [H, W]
+    aabb: list[list[float]]  # [2, 3]
+    checksum: str | None  # the generating config's hash
+    files_sha256: str | None  # sha256 over the per-file hashes (see files_digest)
+
+
+class Calibration(TypedDict):
+    record: str  # the reference cell's folder name
+    steps: int
+    train_s: float
+
+
+class TrainInfo(TypedDict, total=False):
+    steps: int  # planned
+    steps_done: int
+    batch_rays: int
+    rays_per_s: float
+    final_train_psnr: float
+    stopped_by_time: bool
+    loss_curve: list[float]  # about 100 photometric MSE values, evenly subsampled
+    density_evals_per_ray: float
+    color_evals_per_ray: float
+    calibrated_from: Calibration  # only for a wall-time budget
+
+
+class Timing(TypedDict, total=False):
+    dataset_s: float
+    train_s: float
+    eval_s: float
+    render_s_per_image: float
+    total_s: float
+
+
+class Metrics(TypedDict, total=False):
+    psnr: float
+    ssim: float
+    per_view: list[dict[str, float]]  # one {metric: value} per test view, in view order
+
+
+class EvalCounts(TypedDict):
+    density_evals_per_ray: float
+    color_evals_per_ray: float
+
+
+class Memory(TypedDict):
+    peak_rss_mb: float
+    cuda_peak_mb: float | None
+
+
+class _RecordHeader(TypedDict):
+    """Keys every record has, whatever its status."""
+
+    schema_version: int
+    status: str  # STATUS_OK | STATUS_FAILED
+    cell: str  # folder name: field-integrator-budget-s<seed>-<hash prefix>
+    config: dict  # the identity config (resolved; see bench.run.identity_config)
+    config_hash: str
+    seed: int
+
+
+class Record(_RecordHeader, total=False):
+    """One cell's ``result.json``. Keys beyond the header depend on how far the cell got."""
+
+    scene: str
+    field: str
+    integrator: str
+    budget: str
+    git: GitInfo
+    versions: dict[str, str | None]
+    machine: dict
+    started_at: str
+    finished_at: str
+    dataset: DatasetInfo
+    n_params: int
+    train: TrainInfo
+    timing: Timing
+    metrics: Metrics
+    eval_counts: EvalCounts
+    renders: dict[str, str]  # file name -> sha256
+    protocol: dict
+    memory: Memory
+    # a failed cell
+    error: str  # "ExceptionType: message"
+    failed_phase: str  # the runner step that raised
+    traceback: str
+    failed_step: int  # TrainingDiverged only
+    failed_loss: float
+
+
+REQUIRED_KEYS = tuple(sorted(_RecordHeader.__required_keys__))
+# An ok record also carries its results.
+REQUIRED_OK_KEYS = ("metrics", "timing")
+
+
 class InvalidRecord(ValueError):
     """A ``result.json`` that cannot be trusted as a result (truncated, corrupt, incomplete)."""
 
@@ -49,7 +153,7 @@ def config_hash(config: dict) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()
 
 
-def write_json_atomic(path: Path, obj: dict) -> None:
+def write_json_atomic(path: Path, obj: Record | dict) -> None:
     """Write JSON to a temporary file in the same folder, fsync, then rename over ``path``."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -66,7 +170,7 @@ def write_json_atomic(path: Path, obj: dict) -> None:
         raise
 
 
-def read_record(path: Path) -> dict:
+def read_record(path: Path) -> Record:
     """Load and validate a record; raises :class:`InvalidRecord` with the reason."""
     path = Path(path)
     try:
@@ -104,7 +208,7 @@ def archive_record(path: Path) -> Path | None:
     return dest
 
 
-def find_records(root: Path) -> tuple[list[dict], list[str]]:
+def find_records(root: Path) -> tuple[list[Record], list[str]]:
     """All valid records under ``root`` (skipping ``history/``), and the invalid ones' reasons."""
     records, problems = [], []
     for p in sorted(Path(root).rglob(RECORD_NAME)):
@@ -129,7 +233,7 @@ def files_digest(meta: dict | None) -> str | None:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
-def git_info(repo_dir: Path | None = None) -> dict:
+def git_info(repo_dir: Path | None = None) -> GitInfo:
     """Commit hash and whether the work tree had uncommitted changes (``None`` outside git)."""
     cwd = repo_dir or Path(__file__).resolve().parent.parent
     try:

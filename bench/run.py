@@ -16,6 +16,8 @@ import sys
 import threading
 import time
 import traceback
+from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 
 import hydra
@@ -25,8 +27,10 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
 from nvsbench.bench import results as R
-from nvsbench.bench.data import rays_from_images
+from nvsbench.bench import sweep
+from nvsbench.bench.data import RayBatch, rays_from_images
 from nvsbench.bench.evaluate import evaluate_views
+from nvsbench.bench.sweep import FAILED, SKIPPED, Outcome, first_line
 from nvsbench.bench.train import TrainingDiverged, train_field
 from nvsbench.configs import CONFIG_DIR as CONFIG_ROOT
 
@@ -187,122 +191,243 @@ class PeakMemory:
         return False
 
 
-def run_cell(cfg: DictConfig) -> dict:
-    """Run one cell and return its record (an existing valid record if skipped)."""
+@dataclass
+class Cell:
+    """Where a cell lives and what it is: the resolved identity of one matrix cell."""
+
+    cfg: DictConfig
+    device: str
+    ident: dict  # identity_config(cfg, device)
+    chash: str  # config_hash(ident)
+    out: Path  # the cell's folder
+
+    @property
+    def record_path(self) -> Path:
+        return self.out / R.RECORD_NAME
+
+
+@dataclass
+class CellData:
+    """The rays a cell trains and is scored on, and what the record says about them."""
+
+    train_rays: RayBatch
+    test_rays: RayBatch  # the budget's first test_views test views
+    aabb: list  # [2, 3]
+    info: R.DatasetInfo
+
+
+class Steps:
+    """Runs the runner's named steps and remembers which one is in progress, so that a failure
+    is recorded with the step that raised (``failed_phase``)."""
+
+    def __init__(self):
+        self.phase = "setup"
+
+    def __call__(self, phase: str, fn, *args):
+        self.phase = phase
+        return fn(*args)
+
+
+def resolve(cfg: DictConfig) -> Cell:
+    """Step *resolve*: device, identity config, its hash and the cell's folder."""
     device = resolve_device(cfg.device)
     ident = identity_config(cfg, device)
     chash = R.config_hash(ident)
-    out = cell_dir(cfg, chash)
-    record_path = out / R.RECORD_NAME
-    if record_path.exists():
-        try:
-            old = R.read_record(record_path)
-            if old["status"] == R.STATUS_OK and not cfg.rerun:
-                print(f"[nvs-bench] skip (done): {out}")
-                return old
-        except R.InvalidRecord as e:
-            print(f"[nvs-bench] invalid record, rerunning: {e}", file=sys.stderr)
-        R.archive_record(record_path)
-    torch.set_num_threads(resolve_threads(cfg))
-    rec = {
+    return Cell(cfg, device, ident, chash, cell_dir(cfg, chash))
+
+
+def skip_or_run(cell: Cell) -> R.Record | None:
+    """Step *skip-or-run*: the existing ok record when the cell is done (and no rerun is asked),
+    else None. An invalid record, a failed one or a forced rerun moves the old file to
+    ``history/`` first, so a failed record never blocks a rerun and none is overwritten."""
+    if not cell.record_path.exists():
+        return None
+    try:
+        old = R.read_record(cell.record_path)
+        if old["status"] == R.STATUS_OK and not cell.cfg.rerun:
+            print(f"[nvs-bench] skip (done): {cell.out}")
+            return old
+    except R.InvalidRecord as e:
+        print(f"[nvs-bench] invalid record, rerunning: {e}", file=sys.stderr)
+    R.archive_record(cell.record_path)
+    return None
+
+
+def record_header(cell: Cell) -> R.Record:
+    """What the record says before the cell runs: identity and provenance."""
+    cfg = cell.cfg
+    return {
         "schema_version": R.SCHEMA_VERSION,
-        "cell": out.name,
+        "cell": cell.out.name,
         "scene": str(cfg.scene.name),
         "field": str(cfg.field.name),
         "integrator": str(cfg.integrator.name),
         "budget": str(cfg.budget.name),
         "seed": int(cfg.seed),
-        "config": ident,
-        "config_hash": chash,
+        "config": cell.ident,
+        "config_hash": cell.chash,
         "git": R.git_info(),
         "versions": R.package_versions(),
-        "machine": R.machine_info(device),
+        "machine": R.machine_info(cell.device),
         "started_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }
-    timing: dict = {}
-    phase = "setup"
-    t_total = time.perf_counter()
+
+
+def load_data(cell: Cell) -> CellData:
+    """Step *load data*: generate or reuse the dataset; training rays and the scored test views."""
+    from nvsbench.scenes.generate import load_scene
+
+    cfg = cell.cfg
+    dataset = load_scene(cfg.scene, cfg.cache_dir)
+    train_split, test_split = dataset.split("train"), dataset.split("test")
+    n_test = cfg.budget.get("test_views")
+    n_test = len(test_split.images) if n_test is None else int(n_test)
+    train_rays = rays_from_images(
+        train_split.images, train_split.poses, train_split.focal, dataset.aabb
+    )
+    test_rays = rays_from_images(
+        test_split.images[:n_test], test_split.poses[:n_test], test_split.focal, dataset.aabb
+    )
+    info: R.DatasetInfo = {
+        "root": Path(dataset.root).name,
+        "n_train": int(train_split.images.shape[0]),
+        "n_test": test_rays.image_shape[0],
+        "resolution": [int(train_split.height), int(train_split.width)],
+        "aabb": np.asarray(dataset.aabb).tolist(),
+        "checksum": dataset.metadata.get("config_hash") if dataset.metadata else None,
+        # The rendered files themselves: pyrender's software rasteriser can differ by a pixel
+        # between CPUs for the same scene config, which moves results slightly.
+        "files_sha256": R.files_digest(dataset.metadata),
+    }
+    return CellData(train_rays, test_rays, info["aabb"], info)
+
+
+def build(cell: Cell, data: CellData):
+    """Step *build*: seed, then instantiate the field and the integrator from their configs."""
+    torch.manual_seed(int(cell.cfg.seed))
+    np.random.seed(int(cell.cfg.seed))
+    field_module = instantiate(cell.cfg.field.impl, aabb=data.aabb)
+    integrator = instantiate(cell.cfg.integrator.impl)
+    return field_module, integrator
+
+
+def train(cell: Cell, field_module, integrator, data: CellData) -> tuple[R.TrainInfo, float]:
+    """Step *train*: the harness's loop for the planned steps; the record's ``train`` part and
+    the training seconds."""
+    cfg = cell.cfg
+    steps, calibration = planned_steps(cfg)
+    optim = cfg.field.optim
+    batch_rays = int(cfg.budget.get("batch_rays") or optim.batch_rays)
+    tr = train_field(
+        field_module,
+        integrator,
+        data.train_rays,
+        steps=steps,
+        batch_rays=batch_rays,
+        lr=float(optim.lr),
+        lr_final=None if optim.get("lr_final") is None else float(optim.lr_final),
+        seed=int(cfg.seed),
+        device=cell.device,
+        time_limit_s=cfg.budget.get("time_limit_s"),
+        progress=resolve_progress(cfg.progress),
+    )
+    info: R.TrainInfo = {
+        "steps": steps,
+        "steps_done": tr.steps_done,
+        "batch_rays": batch_rays,
+        "rays_per_s": tr.rays_per_s,
+        "final_train_psnr": tr.final_psnr,
+        "stopped_by_time": tr.stopped_by_time,
+        "loss_curve": tr.losses[:: max(1, len(tr.losses) // 100)],
+        "density_evals_per_ray": tr.density_evals_per_ray,
+        "color_evals_per_ray": tr.color_evals_per_ray,
+    }
+    if calibration is not None:
+        info["calibrated_from"] = calibration
+    return info, tr.train_s
+
+
+def evaluate(cell: Cell, field_module, integrator, data: CellData) -> dict:
+    """Step *evaluate*: render, save and score the test views (bench.evaluate's protocol)."""
+    return evaluate_views(
+        field_module,
+        integrator,
+        data.test_rays.to(cell.device),
+        cell.out / "renders",
+        chunk_rays=int(cell.cfg.eval.chunk_rays),
+    )
+
+
+def timed(timing: R.Timing, key: str, fn):
+    """``fn`` wrapped so that its wall seconds land in ``timing[key]`` when it returns."""
+
+    def call(*args):
+        t0 = time.perf_counter()
+        value = fn(*args)
+        timing[key] = time.perf_counter() - t0
+        return value
+
+    return call
+
+
+@contextmanager
+def failure_wrapper(rec: R.Record):
+    """The one failure wrapper around a cell's steps: an exception in any step is recorded as
+    the cell's failure (type, message, step, traceback) and reported in one line; the sweep goes
+    on. Yields the :class:`Steps` runner."""
+    steps = Steps()
     try:
+        yield steps
+        rec["status"] = R.STATUS_OK
+    except Exception as e:  # one failing cell must not stop the sweep
+        rec["status"] = R.STATUS_FAILED
+        rec["error"] = f"{type(e).__name__}: {e}"
+        rec["failed_phase"] = steps.phase
+        rec["traceback"] = traceback.format_exc()
+        if isinstance(e, TrainingDiverged):
+            rec["failed_step"], rec["failed_loss"] = e.step, e.loss
+        print(
+            f"[nvs-bench] FAILED {rec['cell']} in {steps.phase}: {first_line(rec['error'])}\n"
+            f"[nvs-bench]   traceback in {rec['cell']}/{R.RECORD_NAME}",
+            file=sys.stderr,
+        )
+
+
+def write(cell: Cell, rec: R.Record) -> None:
+    """Step *write*: the record, atomically, and the cell's one-line summary."""
+    rec["finished_at"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
+    R.write_json_atomic(cell.record_path, rec)
+    if rec["status"] == R.STATUS_OK:
+        m, timing = rec["metrics"], rec["timing"]
+        print(
+            f"[nvs-bench] {cell.out.name}: PSNR {m['psnr']:.2f} SSIM {m['ssim']:.4f} "
+            f"train {timing['train_s']:.1f}s render {1000 * timing['render_s_per_image']:.0f} "
+            f"ms/img -> {cell.record_path}"
+        )
+
+
+def run_cell(cfg: DictConfig) -> Outcome:
+    """Run one cell (or skip it when its ok record exists) and say how it ended."""
+    cell = resolve(cfg)
+    done = skip_or_run(cell)
+    if done is not None:
+        return Outcome(cell.out.name, SKIPPED, reason="done", record=str(cell.record_path))
+    torch.set_num_threads(resolve_threads(cfg))
+    rec = record_header(cell)
+    timing: R.Timing = {}
+    t_total = time.perf_counter()
+    with failure_wrapper(rec) as step:
         with PeakMemory() as mem:
-            phase = "dataset"
-            t0 = time.perf_counter()
-            from nvsbench.scenes.generate import load_scene
-
-            dataset = load_scene(cfg.scene, cfg.cache_dir)
-            train_split, test_split = dataset.split("train"), dataset.split("test")
-            n_test = cfg.budget.get("test_views")
-            n_test = len(test_split.images) if n_test is None else int(n_test)
-            train_rays = rays_from_images(
-                train_split.images, train_split.poses, train_split.focal, dataset.aabb
-            )
-            test_rays = rays_from_images(
-                test_split.images[:n_test],
-                test_split.poses[:n_test],
-                test_split.focal,
-                dataset.aabb,
-            )
-            rec["dataset"] = {
-                "root": Path(dataset.root).name,
-                "n_train": int(train_split.images.shape[0]),
-                "n_test": test_rays.image_shape[0],
-                "resolution": [int(train_split.height), int(train_split.width)],
-                "aabb": np.asarray(dataset.aabb).tolist(),
-                "checksum": dataset.metadata.get("config_hash") if dataset.metadata else None,
-                # The rendered files themselves: pyrender's software rasteriser can differ by a
-                # pixel between CPUs for the same scene config, which moves results slightly.
-                "files_sha256": R.files_digest(dataset.metadata),
-            }
-            timing["dataset_s"] = time.perf_counter() - t0
-
-            phase = "build"
-            torch.manual_seed(int(cfg.seed))
-            np.random.seed(int(cfg.seed))
-            field_module = instantiate(cfg.field.impl, aabb=np.asarray(dataset.aabb).tolist())
-            integrator = instantiate(cfg.integrator.impl)
+            data = step("dataset", timed(timing, "dataset_s", load_data), cell)
+            rec["dataset"] = data.info
+            field_module, integrator = step("build", build, cell, data)
             rec["n_params"] = int(sum(p.numel() for p in field_module.parameters()))
-
-            phase = "train"
-            steps, calibration = planned_steps(cfg)
-            optim = cfg.field.optim
-            batch_rays = int(cfg.budget.get("batch_rays") or optim.batch_rays)
-            tr = train_field(
-                field_module,
-                integrator,
-                train_rays,
-                steps=steps,
-                batch_rays=batch_rays,
-                lr=float(optim.lr),
-                lr_final=None if optim.get("lr_final") is None else float(optim.lr_final),
-                seed=int(cfg.seed),
-                device=device,
-                time_limit_s=cfg.budget.get("time_limit_s"),
-                progress=resolve_progress(cfg.progress),
+            rec["train"], timing["train_s"] = step(
+                "train", train, cell, field_module, integrator, data
             )
-            timing["train_s"] = tr.train_s
-            rec["train"] = {
-                "steps": steps,
-                "steps_done": tr.steps_done,
-                "batch_rays": batch_rays,
-                "rays_per_s": tr.rays_per_s,
-                "final_train_psnr": tr.final_psnr,
-                "stopped_by_time": tr.stopped_by_time,
-                "loss_curve": tr.losses[:: max(1, len(tr.losses) // 100)],
-                "density_evals_per_ray": tr.density_evals_per_ray,
-                "color_evals_per_ray": tr.color_evals_per_ray,
-            }
-            if calibration is not None:
-                rec["train"]["calibrated_from"] = calibration
-
-            phase = "evaluate"
-            t0 = time.perf_counter()
-            ev = evaluate_views(
-                field_module,
-                integrator,
-                test_rays.to(device),
-                out / "renders",
-                chunk_rays=int(cfg.eval.chunk_rays),
+            ev = step(
+                "evaluate", timed(timing, "eval_s", evaluate), cell, field_module, integrator, data
             )
-            timing["eval_s"] = time.perf_counter() - t0
             timing["render_s_per_image"] = ev["render_s_per_image"]
         rec["metrics"] = ev["metrics"]
         rec["eval_counts"] = {
@@ -315,33 +440,23 @@ def run_cell(cfg: DictConfig) -> dict:
             "peak_rss_mb": mem.peak / 2**20,
             "cuda_peak_mb": None if mem.cuda_peak is None else mem.cuda_peak / 2**20,
         }
-        rec["status"] = R.STATUS_OK
-    except Exception as e:  # one failing cell must not stop the sweep
-        rec["status"] = R.STATUS_FAILED
-        rec["error"] = f"{type(e).__name__}: {e}"
-        rec["failed_phase"] = phase
-        rec["traceback"] = traceback.format_exc()
-        if isinstance(e, TrainingDiverged):
-            rec["failed_step"], rec["failed_loss"] = e.step, e.loss
-        print(f"[nvs-bench] FAILED {out.name} in {phase}: {rec['error']}", file=sys.stderr)
     timing["total_s"] = time.perf_counter() - t_total
     rec["timing"] = timing
-    rec["finished_at"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
-    R.write_json_atomic(record_path, rec)
-    if rec["status"] == R.STATUS_OK:
-        m = rec["metrics"]
-        print(
-            f"[nvs-bench] {out.name}: PSNR {m['psnr']:.2f} SSIM {m['ssim']:.4f} "
-            f"train {timing['train_s']:.1f}s render {1000 * timing['render_s_per_image']:.0f} "
-            f"ms/img -> {record_path}"
-        )
-    return rec
+    write(cell, rec)
+    error = first_line(rec.get("error", ""))
+    return Outcome(cell.out.name, rec["status"], error=error, record=str(cell.record_path))
 
 
 def run(cfg: DictConfig):
     task = cfg.get("task", "cell")
     if task == "cell":
-        return run_cell(cfg)
+        try:
+            outcome = run_cell(cfg)
+        except Exception as e:  # the cell never got a folder (bad config): nothing to record
+            outcome = Outcome(cell_label(cfg), FAILED, error=first_line(f"{type(e).__name__}: {e}"))
+            print(f"[nvs-bench] FAILED {outcome.cell}: {outcome.error}", file=sys.stderr)
+        sweep.report(outcome)
+        return outcome
     if task == "oned":
         from nvsbench.bench.oned import run_from_bench
 
@@ -349,9 +464,29 @@ def run(cfg: DictConfig):
     raise ValueError(f"unknown task={task!r}; choose 'cell' or 'oned'")
 
 
+def cell_label(cfg: DictConfig) -> str:
+    """A cell's name for messages, from its config alone (no hash: that may be what failed)."""
+    try:
+        return (
+            f"{cfg.scene.name}/{cfg.field.name}-{cfg.integrator.name}-{cfg.budget.name}-s{cfg.seed}"
+        )
+    except Exception:  # an unresolvable config: the job's overrides name it
+        from hydra.core.hydra_config import HydraConfig
+
+        if HydraConfig.initialized():
+            return " ".join(HydraConfig.get().overrides.task)
+        return "cell"
+
+
 @hydra.main(version_base="1.3", config_path=CONFIG_DIR, config_name="bench")
-def main(cfg: DictConfig):
+def hydra_main(cfg: DictConfig):
     return run(cfg)
+
+
+def main() -> None:
+    """``nvs-bench``: exits 1 when the cell, or any cell of the sweep, failed."""
+    hydra_main()
+    sys.exit(sweep.exit_status())
 
 
 if __name__ == "__main__":

@@ -28,3 +28,8 @@ hydra:
   sweep:
     dir: ${results_dir}/.hydra/multirun/${now:%Y%m%d-%H%M%S}
     subdir: ${hydra.job.num}
+  callbacks:
+    # After a multirun: ok / failed / skipped and each failed cell's error; nvs-bench then exits
+    # 1 if any cell failed. Experiments add their report callback beside it.
+    summary:
+      _target_: nvsbench.bench.sweep.SweepSummary

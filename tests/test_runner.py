@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -35,15 +36,18 @@ def shared_dataset_cache(tmp_path_factory):
     _CACHE.clear()
 
 
-def nvs_bench(tmp: Path, *overrides: str, multirun: bool = False) -> subprocess.CompletedProcess:
+def nvs_bench(
+    tmp: Path, *overrides: str, multirun: bool = False, rc: int = 0, scene: list[str] = TINY
+) -> subprocess.CompletedProcess:
+    """Run ``nvs-bench`` on the tiny scene and check its exit status is ``rc``."""
     cmd = [sys.executable, "-m", "nvsbench.bench.run"]
     if multirun:
         cmd.append("-m")
     cache = _CACHE.get("dir", tmp / "cache")
-    cmd += [*TINY, f"results_dir={tmp / 'results'}", f"cache_dir={cache}", *overrides]
+    cmd += [*scene, f"results_dir={tmp / 'results'}", f"cache_dir={cache}", *overrides]
     env = dict(os.environ, HYDRA_FULL_ERROR="1")
     proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
-    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    assert proc.returncode == rc, proc.stdout[-3000:] + proc.stderr[-3000:]
     return proc
 
 
@@ -110,12 +114,23 @@ def test_same_cell_same_seed_gives_identical_metrics(sweep_dir, tmp_path):
     assert a["renders"] == b["renders"]  # byte-identical PNGs
 
 
+# An infinite learning rate poisons the parameters at the first step: the loss diverges.
+# (Plenoxels sets its own per-tensor learning rates: poison the density's.)
+ONE_DIVERGES = "field.impl.lr_density=inf,2.0"
+
+
+def assert_summary(proc, ok: int, failed: int, skipped: int = 0) -> None:
+    """The sweep's closing summary: counts, then one line per failed cell with its error."""
+    head = f"summary: {ok} ok, {failed} failed, {skipped} skipped"
+    out = proc.stderr if failed else proc.stdout
+    assert head in out, proc.stdout[-2000:] + proc.stderr[-2000:]
+    lines = out[out.index(head) :].splitlines()[1:]
+    assert sum("FAILED" in line and "diverged" in line for line in lines) == failed
+
+
 def test_failing_cell_is_recorded_and_the_sweep_goes_on(tmp_path):
-    # An infinite learning rate poisons the parameters at the first step: the loss diverges.
-    # (Plenoxels sets its own per-tensor learning rates: poison the density's.)
-    nvs_bench(
-        tmp_path, FIELD, "integrator=quadrature", "field.impl.lr_density=inf,2.0", multirun=True
-    )
+    proc = nvs_bench(tmp_path, FIELD, "integrator=quadrature", ONE_DIVERGES, multirun=True, rc=1)
+    assert_summary(proc, ok=1, failed=1)
     recs = {
         r["config"]["field"]["impl"]["lr_density"] == float("inf"): r for r in records(tmp_path)
     }
@@ -158,29 +173,38 @@ def test_rerun_true_keeps_the_old_record(tmp_path):
     assert len(list((Path(rec["_dir"]) / "history").glob("result-*.json"))) == 1
 
 
-def test_submitit_local_multirun_completes(tmp_path):
-    nvs_bench(
+def test_submitit_local_multirun_completes_and_reports_its_failed_cell(tmp_path):
+    launcher = ["hydra/launcher=submitit_local", "hydra.launcher.timeout_min=10"]
+    proc = nvs_bench(
+        tmp_path, FIELD, "integrator=quadrature", ONE_DIVERGES, *launcher, multirun=True, rc=1
+    )
+    assert_summary(proc, ok=1, failed=1)
+    recs = records(tmp_path)
+    assert sorted(r["status"] for r in recs) == ["failed", "ok"]
+    # every cell ok: exit 0 (the ok cell is skipped as done, the fixed one trains)
+    proc = nvs_bench(
         tmp_path,
         FIELD,
-        "integrator=quadrature,ours_unbiased",
-        "hydra/launcher=submitit_local",
-        "hydra.launcher.timeout_min=10",
+        "integrator=quadrature",
+        "field.impl.lr_density=2.0,3.0",
+        *launcher,
         multirun=True,
     )
-    recs = records(tmp_path)
-    assert sorted(r["integrator"] for r in recs) == ["ours_unbiased", "quadrature"]
-    assert all(r["status"] == "ok" for r in recs)
+    assert_summary(proc, ok=1, failed=0, skipped=1)
 
 
-def test_joblib_parallel_launcher_splits_threads(tmp_path):
-    nvs_bench(
+def test_joblib_parallel_launcher_splits_threads_and_reports_its_failed_cell(tmp_path):
+    proc = nvs_bench(
         tmp_path,
         FIELD,
-        "integrator=quadrature,ours_unbiased",
+        "integrator=quadrature",
+        ONE_DIVERGES,
         "hydra/launcher=parallel",
         "n_jobs=2",
         multirun=True,
+        rc=1,
     )
+    assert_summary(proc, ok=1, failed=1)
     recs = records(tmp_path)
     assert len(recs) == 2
     assert all(r["machine"]["torch_threads"] == max(1, (os.cpu_count() or 1) // 2) for r in recs)
@@ -221,6 +245,25 @@ def test_equal_wall_time_budget_scales_steps_from_the_reference_record(tmp_path)
     # a cell with no reference record fails with the fix in its error; the sweep goes on
     cmd[cmd.index("integrator=quadrature")] = "integrator=ours_unbiased"
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
-    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert proc.returncode == 1 and "run that sweep first" in proc.stderr, proc.stderr[-3000:]
     failed = [r for r in records(wall_dir) if r["integrator"] == "ours_unbiased"]
     assert failed[0]["status"] == "failed" and "run that sweep first" in failed[0]["error"]
+
+
+def test_a_failing_single_cell_exits_1_with_one_error_line_and_a_fixed_rerun_succeeds(
+    tmp_path, lego_brick_32
+):
+    data = tmp_path / "dataset"  # missing: the cell fails loading its data
+    scene = ["scene=blender", f"scene.path={data}", "budget=smoke", "budget.steps=15"]
+    proc = nvs_bench(tmp_path, FIELD, "integrator=quadrature", rc=1, scene=scene)
+    errors = [line for line in proc.stderr.splitlines() if line.startswith("[nvs-bench]")]
+    assert len(errors) <= 2 and "FAILED" in errors[0] and "in dataset" in errors[0], errors
+    assert str(data) in errors[0] and "Traceback" not in proc.stderr
+    (rec,) = records(tmp_path)
+    assert rec["status"] == "failed" and "Traceback" in rec["traceback"]
+    # the fix: the dataset appears at that path; the failed record does not block the rerun
+    shutil.copytree(lego_brick_32.root, data)
+    nvs_bench(tmp_path, FIELD, "integrator=quadrature", scene=scene)
+    (rec,) = records(tmp_path)
+    assert rec["status"] == "ok"
+    assert len(list((Path(rec["_dir"]) / "history").glob("result-*.json"))) == 1

@@ -26,8 +26,8 @@ import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
+from nvsbench.bench import claims, sweep
 from nvsbench.bench import results as R
-from nvsbench.bench import sweep
 from nvsbench.bench.data import RayBatch, rays_from_images
 from nvsbench.bench.evaluate import evaluate_views
 from nvsbench.bench.sweep import FAILED, SKIPPED, Outcome, first_line
@@ -36,7 +36,15 @@ from nvsbench.configs import CONFIG_DIR as CONFIG_ROOT
 
 # Keys of the composed config that name *where* and *how often* things run, not *what* is
 # measured: they are left out of the cell's identity (its config hash).
-NON_IDENTITY_KEYS = ("results_dir", "cache_dir", "rerun", "threads", "n_jobs", "progress")
+NON_IDENTITY_KEYS = (
+    "results_dir",
+    "cache_dir",
+    "rerun",
+    "threads",
+    "n_jobs",
+    "progress",
+    "claim_timeout_s",
+)
 # How often the peak-memory monitor samples the resident set size.
 MEMORY_SAMPLE_S = 0.05
 CONFIG_DIR = str(CONFIG_ROOT)
@@ -407,12 +415,28 @@ def write(cell: Cell, rec: R.Record) -> None:
 
 
 def run_cell(cfg: DictConfig) -> Outcome:
-    """Run one cell (or skip it when its ok record exists) and say how it ended."""
+    """Run one cell (or skip it when its ok record exists or another worker holds its claim)
+    and say how it ended."""
     cell = resolve(cfg)
-    done = skip_or_run(cell)
-    if done is not None:
-        return Outcome(cell.out.name, SKIPPED, reason="done", record=str(cell.record_path))
-    torch.set_num_threads(resolve_threads(cfg))
+    ours, holder = claims.acquire(cell.out, float(cfg.claim_timeout_s))
+    if ours is None:
+        who = "a worker" if holder is None else holder.describe()
+        print(f"[nvs-bench] skip (claimed by {who}): {cell.out}")
+        return Outcome(cell.out.name, SKIPPED, reason=f"claimed by {who}")
+    try:
+        done = skip_or_run(cell)
+        if done is not None:
+            return Outcome(cell.out.name, SKIPPED, reason="done", record=str(cell.record_path))
+        rec = run_steps(cell)
+    finally:
+        claims.release(cell.out, ours)
+    error = first_line(rec.get("error", ""))
+    return Outcome(cell.out.name, rec["status"], error=error, record=str(cell.record_path))
+
+
+def run_steps(cell: Cell) -> R.Record:
+    """The steps after skip-or-run, in the failure wrapper; writes and returns the record."""
+    torch.set_num_threads(resolve_threads(cell.cfg))
     rec = record_header(cell)
     timing: R.Timing = {}
     t_total = time.perf_counter()
@@ -443,8 +467,7 @@ def run_cell(cfg: DictConfig) -> Outcome:
     timing["total_s"] = time.perf_counter() - t_total
     rec["timing"] = timing
     write(cell, rec)
-    error = first_line(rec.get("error", ""))
-    return Outcome(cell.out.name, rec["status"], error=error, record=str(cell.record_path))
+    return rec
 
 
 def run(cfg: DictConfig):

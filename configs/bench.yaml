@@ -16,6 +16,9 @@ cache_dir: .cache/datasets
 rerun: false          # true: rerun a completed cell (the old record moves to history/)
 threads: null         # torch threads; null = cores / n_jobs
 n_jobs: 1             # parallel workers of the launcher (sets the thread split)
+# A cell's claim.json older than this is taken over (with a warning) by another worker; on the
+# same host a claim is also taken over as soon as its process is gone. Longer than any cell.
+claim_timeout_s: 86400
 progress: auto        # tqdm bar with loss / PSNR / rays/s: auto = on a terminal, true, false
 eval:
   chunk_rays: 4096

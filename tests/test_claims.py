@@ -1,0 +1,108 @@
+"""Claim files: one worker per cell; stale claims (dead process, too old) are taken over."""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import asdict, replace
+
+from nvsbench.bench import claims
+from nvsbench.bench.results import find_records
+
+TIMEOUT_S = 3600.0
+
+
+def write_claim(folder, claim: claims.Claim) -> None:
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / claims.CLAIM_NAME).write_text(json.dumps(asdict(claim)))
+
+
+def dead_pid() -> int:
+    """The pid of a process that has exited (and been reaped)."""
+    proc = subprocess.Popen([sys.executable, "-c", "pass"])
+    proc.wait()
+    return proc.pid
+
+
+def test_first_claim_wins_and_a_second_is_refused_while_it_lives(tmp_path):
+    ours, holder = claims.acquire(tmp_path, TIMEOUT_S)
+    assert ours is not None and holder is None
+    assert ours.host == socket.gethostname() and ours.pid == os.getpid()
+    # the holder (this very process) is alive: a second claim is refused and names the holder
+    again, holder = claims.acquire(tmp_path, TIMEOUT_S)
+    assert again is None and holder == ours
+    claims.release(tmp_path, ours)
+    assert not (tmp_path / claims.CLAIM_NAME).exists()
+    assert claims.acquire(tmp_path, TIMEOUT_S)[0] is not None
+
+
+def test_release_never_removes_another_workers_claim(tmp_path):
+    ours, _ = claims.acquire(tmp_path, TIMEOUT_S)
+    theirs = replace(ours, token="someone-else")
+    write_claim(tmp_path, theirs)
+    claims.release(tmp_path, ours)
+    assert claims.read_claim(tmp_path / claims.CLAIM_NAME) == theirs
+
+
+def test_claim_of_a_dead_process_on_this_host_is_taken_over_with_a_warning(tmp_path, capsys):
+    stale = replace(claims.new_claim(), pid=dead_pid())
+    write_claim(tmp_path, stale)
+    ours, holder = claims.acquire(tmp_path, TIMEOUT_S)
+    assert ours is not None and ours != stale and holder is None
+    assert claims.read_claim(tmp_path / claims.CLAIM_NAME) == ours
+    err = capsys.readouterr().err
+    assert "taking over" in err and f"process {stale.pid}" in err and "gone" in err
+
+
+def test_claim_on_another_host_holds_until_the_timeout(tmp_path, capsys):
+    fresh = replace(claims.new_claim(), host="elsewhere", pid=dead_pid())
+    write_claim(tmp_path, fresh)
+    # another host's pid cannot be checked: it holds while younger than the timeout ...
+    assert claims.acquire(tmp_path, TIMEOUT_S) == (None, fresh)
+    # ... and is taken over once older
+    old = replace(fresh, started_at=time.time() - 2 * TIMEOUT_S)
+    write_claim(tmp_path, old)
+    ours, _ = claims.acquire(tmp_path, TIMEOUT_S)
+    assert ours is not None
+    assert "older than claim_timeout_s=3600" in capsys.readouterr().err
+
+
+def test_unreadable_claim_holds_until_the_timeout(tmp_path):
+    (tmp_path / claims.CLAIM_NAME).write_text("")  # its creator is between create and write
+    assert claims.acquire(tmp_path, TIMEOUT_S) == (None, None)
+    old = time.time() - 2 * TIMEOUT_S
+    os.utime(tmp_path / claims.CLAIM_NAME, (old, old))
+    assert claims.acquire(tmp_path, TIMEOUT_S)[0] is not None
+
+
+def test_two_processes_on_one_cell_train_it_once(tmp_path, lego_brick_32):
+    """Started together on the same cell: one trains, the other skips it; one record."""
+    cmd = [
+        sys.executable,
+        "-m",
+        "nvsbench.bench.run",
+        "scene=blender",
+        f"scene.path={lego_brick_32.root}",
+        "field=plenoxels",
+        "integrator=quadrature",
+        "budget=smoke",
+        "budget.steps=40",  # long enough that the two runs overlap
+        "budget.test_views=1",
+        "threads=1",
+        f"results_dir={tmp_path / 'results'}",
+    ]
+    procs = [subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)]
+    procs.append(subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
+    outs = [p.communicate(timeout=600) for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], outs
+    trained = [out for out, _ in outs if "PSNR" in out]
+    skipped = [out for out, _ in outs if "skip (claimed by" in out]
+    assert len(trained) == 1 and len(skipped) == 1, outs
+    recs, problems = find_records(tmp_path / "results")
+    assert len(recs) == 1 and not problems and recs[0]["status"] == "ok"
+    assert not list((tmp_path / "results").rglob("history"))  # nothing was clobbered
+    assert not list((tmp_path / "results").rglob(claims.CLAIM_NAME))  # released

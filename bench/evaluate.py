@@ -17,7 +17,7 @@ import torch
 from PIL import Image
 
 from nvsbench.bench.data import WHITE, RayBatch, composite_render
-from nvsbench.bench.metrics import PROTOCOL, image_metrics, quantize_uint8
+from nvsbench.bench.metrics import PROTOCOL, UINT8_MAX, image_metrics, psnr, quantize_uint8
 from nvsbench.scenes.blender import sha256_file
 
 # Rays per integrator call at evaluation: bounds peak memory (n_rays × n_samples × width).
@@ -139,3 +139,46 @@ def recompute_metrics(out_dir: Path) -> dict:
         for p in preds
     ]
     return {k: float(np.mean([m[k] for m in per_view])) for k in per_view[0]}
+
+
+# --- Anytime curves: PSNR on a fixed held-out pixel set while training ---
+
+# Seeds the choice of curve pixels. Fixed, not the cell's seed, so every cell of a scene is
+# scored on the same pixels and curves of different cells compare pixel for pixel.
+CURVE_PIXEL_SEED = 0
+
+
+def checkpoint_steps(steps: int, points: int) -> list[int]:
+    """About ``points`` step counts spaced geometrically in ``[1, steps]``, ``steps`` included.
+
+    Rounding merges the smallest ones, so fewer come back for short runs; ``points = 0`` gives
+    none (no curve). A checkpoint ``s`` is taken after ``s`` optimiser steps.
+    """
+    if points <= 0:
+        return []
+    if points == 1:
+        return [steps]
+    grid = np.round(np.geomspace(1, steps, min(points, steps))).astype(int)
+    return sorted(set(grid.tolist()) | {steps})
+
+
+def curve_pixels(data: RayBatch, n_pixels: int) -> RayBatch:
+    """A fixed random set of ``n_pixels`` pixels (rays) of ``data``'s views, drawn uniformly over
+    all their pixels (background included, as the full-view protocol scores them)."""
+    gen = torch.Generator().manual_seed(CURVE_PIXEL_SEED)
+    n = len(data)
+    idx = torch.randperm(n, generator=gen)[: min(n_pixels, n)].sort().values
+    return data.index(idx)
+
+
+@torch.no_grad()
+def pixel_psnr(field, integrator, data: RayBatch, chunk_rays: int = DEFAULT_CHUNK_RAYS) -> float:
+    """PSNR of the rays of ``data`` rendered deterministically, under the protocol's rule
+    (white background, clamped, quantised to uint8); ``data`` is any set of pixels ``[n]``."""
+    was_training = field.training
+    field.eval()
+    rgb = render_batch(field, integrator, data, chunk_rays)[0]
+    field.train(was_training)
+    pred = quantize_uint8(rgb.cpu().numpy()).astype(np.float64) / UINT8_MAX
+    gt = quantize_uint8(data.rgb.cpu().numpy()).astype(np.float64) / UINT8_MAX
+    return psnr(pred[None], gt[None])

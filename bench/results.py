@@ -74,9 +74,22 @@ class TrainInfo(TypedDict, total=False):
     calibrated_from: Calibration  # only for a wall-time budget
 
 
+class CurvePoint(TypedDict):
+    step: int  # optimiser steps done
+    train_s: float  # training seconds so far (checkpoint evaluation excluded); increasing
+    psnr: float  # on the curve's fixed held-out pixels (CurveSet)
+
+
+class CurveSet(TypedDict):
+    split: str  # "val", or "test" when the dataset has no val split
+    views: int  # the split's first `views` views
+    pixels: int  # fixed pixels drawn from them (bench.evaluate.curve_pixels)
+
+
 class Timing(TypedDict, total=False):
     dataset_s: float
-    train_s: float
+    train_s: float  # excludes curve_eval_s
+    curve_eval_s: float  # the anytime curve's checkpoint evaluations
     eval_s: float
     render_s_per_image: float
     total_s: float
@@ -124,6 +137,8 @@ class Record(_RecordHeader, total=False):
     dataset: DatasetInfo
     n_params: int
     train: TrainInfo
+    curve: list[CurvePoint]  # the anytime curve (absent with curve.points=0 and in older records)
+    curve_set: CurveSet
     timing: Timing
     metrics: Metrics
     eval_counts: EvalCounts

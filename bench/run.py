@@ -29,7 +29,7 @@ from omegaconf import DictConfig, OmegaConf
 from nvsbench.bench import claims, sweep
 from nvsbench.bench import results as R
 from nvsbench.bench.data import RayBatch, rays_from_images
-from nvsbench.bench.evaluate import evaluate_views
+from nvsbench.bench.evaluate import checkpoint_steps, curve_pixels, evaluate_views, pixel_psnr
 from nvsbench.bench.sweep import FAILED, SKIPPED, Outcome, first_line
 from nvsbench.bench.train import TrainingDiverged, train_field
 from nvsbench.configs import CONFIG_DIR as CONFIG_ROOT
@@ -222,6 +222,8 @@ class CellData:
     test_rays: RayBatch  # the budget's first test_views test views
     aabb: list  # [2, 3]
     info: R.DatasetInfo
+    curve_rays: RayBatch | None  # the fixed held-out pixels of the anytime curve
+    curve_set: R.CurveSet | None
 
 
 class Steps:
@@ -307,7 +309,23 @@ def load_data(cell: Cell) -> CellData:
         # between CPUs for the same scene config, which moves results slightly.
         "files_sha256": R.files_digest(dataset.metadata),
     }
-    return CellData(train_rays, test_rays, info["aabb"], info)
+    curve_rays, curve_set = curve_data(cfg, dataset)
+    return CellData(train_rays, test_rays, info["aabb"], info, curve_rays, curve_set)
+
+
+def curve_data(cfg: DictConfig, dataset) -> tuple[RayBatch | None, R.CurveSet | None]:
+    """The anytime curve's pixels: ``curve.pixels`` fixed pixels of the first ``curve.views``
+    views of the ``curve.split`` split (held out from training), or of the test split when the
+    dataset has no such split. None when the curve is off (``curve.points=0``)."""
+    c = cfg.curve
+    if int(c.points) <= 0:
+        return None, None
+    split = str(c.split) if str(c.split) in dataset.available_splits else "test"
+    views = dataset.split(split)
+    k = min(int(c.views), len(views.images))
+    rays = rays_from_images(views.images[:k], views.poses[:k], views.focal, dataset.aabb)
+    pixels = curve_pixels(rays, int(c.pixels))
+    return pixels, {"split": split, "views": k, "pixels": len(pixels)}
 
 
 def build(cell: Cell, data: CellData):
@@ -319,13 +337,20 @@ def build(cell: Cell, data: CellData):
     return field_module, integrator
 
 
-def train(cell: Cell, field_module, integrator, data: CellData) -> tuple[R.TrainInfo, float]:
-    """Step *train*: the harness's loop for the planned steps; the record's ``train`` part and
-    the training seconds."""
+def train(cell: Cell, field_module, integrator, data: CellData):
+    """Step *train*: the harness's loop for the planned steps. Returns the record's ``train``
+    part, the training seconds, the anytime curve and the seconds its checkpoints took."""
     cfg = cell.cfg
     steps, calibration = planned_steps(cfg)
     optim = cfg.field.optim
     batch_rays = int(cfg.budget.get("batch_rays") or optim.batch_rays)
+    on_checkpoint = None
+    if data.curve_rays is not None:
+        curve_rays, chunk = data.curve_rays.to(cell.device), int(cfg.eval.chunk_rays)
+
+        def on_checkpoint(snapshot) -> float:
+            return pixel_psnr(snapshot, integrator, curve_rays, chunk)
+
     tr = train_field(
         field_module,
         integrator,
@@ -338,6 +363,8 @@ def train(cell: Cell, field_module, integrator, data: CellData) -> tuple[R.Train
         device=cell.device,
         time_limit_s=cfg.budget.get("time_limit_s"),
         progress=resolve_progress(cfg.progress),
+        checkpoints=checkpoint_steps(steps, int(cfg.curve.points)),
+        on_checkpoint=on_checkpoint,
     )
     info: R.TrainInfo = {
         "steps": steps,
@@ -352,7 +379,10 @@ def train(cell: Cell, field_module, integrator, data: CellData) -> tuple[R.Train
     }
     if calibration is not None:
         info["calibrated_from"] = calibration
-    return info, tr.train_s
+    curve: list[R.CurvePoint] = [
+        {"step": step, "train_s": train_s, "psnr": value} for step, train_s, value in tr.curve
+    ]
+    return info, tr.train_s, curve, tr.checkpoint_s
 
 
 def evaluate(cell: Cell, field_module, integrator, data: CellData) -> dict:
@@ -446,9 +476,15 @@ def run_steps(cell: Cell) -> R.Record:
             rec["dataset"] = data.info
             field_module, integrator = step("build", build, cell, data)
             rec["n_params"] = int(sum(p.numel() for p in field_module.parameters()))
-            rec["train"], timing["train_s"] = step(
+            rec["train"], timing["train_s"], curve, curve_s = step(
                 "train", train, cell, field_module, integrator, data
             )
+            if data.curve_set is not None:
+                rec["curve"], rec["curve_set"], timing["curve_eval_s"] = (
+                    curve,
+                    data.curve_set,
+                    curve_s,
+                )
             ev = step(
                 "evaluate", timed(timing, "eval_s", evaluate), cell, field_module, integrator, data
             )

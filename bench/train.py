@@ -9,10 +9,14 @@ with the step and the loss.
 
 from __future__ import annotations
 
+import copy
 import math
 import time
+from collections.abc import Callable, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
+import numpy as np
 import torch
 from torch import Tensor
 
@@ -42,6 +46,9 @@ class TrainResult:
     density_evals_per_ray: float = 0.0
     color_evals_per_ray: float = 0.0
     stopped_by_time: bool = False
+    # (step, train_s, value) at each checkpoint; train_s excludes all checkpoint time
+    curve: list[tuple[int, float, float]] = field(default_factory=list)
+    checkpoint_s: float = 0.0  # wall seconds spent in checkpoint evaluation (not in train_s)
 
     @property
     def final_psnr(self) -> float:
@@ -81,6 +88,17 @@ def step_loss(field_module, out, rgb: Tensor) -> tuple[Tensor, Tensor]:
     return loss, mse
 
 
+@contextmanager
+def frozen_rng(device: torch.device):
+    """Run a block without moving any random state the training run draws from (torch on the
+    CPU and ``device``, numpy): evaluation between steps must not change the steps after it."""
+    devices = [device] if device.type == "cuda" else []
+    np_state = np.random.get_state()
+    with torch.random.fork_rng(devices=devices):
+        yield
+    np.random.set_state(np_state)
+
+
 def train_field(
     field_module,
     integrator,
@@ -95,6 +113,9 @@ def train_field(
     time_limit_s: float | None = None,
     progress: bool = False,
     log_every: int = 50,
+    checkpoints: Sequence[int] = (),
+    on_checkpoint: Callable[[object], float] | None = None,
+    clock: Callable[[], float] = time.perf_counter,
 ) -> TrainResult:
     """Train ``field_module`` with ``integrator`` on the rays of ``data``.
 
@@ -107,6 +128,12 @@ def train_field(
         lr, lr_final: learning rate at the start and (exponentially decayed) at the end.
         seed: seeds the batch order and the integrator's jitter.
         time_limit_s: stop early once training wall time exceeds it (``stopped_by_time``).
+        checkpoints: step counts after which ``on_checkpoint(copy_of_field)`` is called and its
+            value put on ``result.curve``; the last step done is always one (also when stopped
+            by time). Its time is taken off the training clock, and it runs on a copy of the
+            field with the RNG states saved and restored, so a run with checkpoints trains
+            exactly as one without.
+        clock: the wall clock (seconds).
 
     Raises:
         TrainingDiverged: the loss became non-finite (step and loss recorded).
@@ -128,7 +155,21 @@ def train_field(
         from tqdm import tqdm
 
         bar = tqdm(total=steps, desc="train", dynamic_ncols=True, mininterval=1.0)
-    t_start = time.perf_counter()
+    checkpoints = set(checkpoints) if on_checkpoint is not None else set()
+    paused = 0.0  # checkpoint seconds, off the training clock
+
+    def checkpoint(done: int) -> None:
+        nonlocal paused
+        t0 = clock()
+        train_s = t0 - t_start - paused
+        with frozen_rng(device):
+            # On a copy: evaluation may build caches or change a field's mode, and even a
+            # float-level change in what training later reads would move the final numbers.
+            value = on_checkpoint(copy.deepcopy(field_module))
+        paused += clock() - t0
+        result.curve.append((done, train_s, float(value)))
+
+    t_start = clock()
     for step in range(steps):
         idx = torch.randint(len(data), (batch_rays,), generator=gen).to(device)
         batch = data.index(idx)
@@ -150,7 +191,9 @@ def train_field(
         dens += out.density_evals
         col += out.color_evals
         result.steps_done = step + 1
-        elapsed = time.perf_counter() - t_start
+        if step + 1 in checkpoints:
+            checkpoint(step + 1)
+        elapsed = clock() - t_start - paused
         if bar is not None and (step % log_every == 0 or step == steps - 1):
             bar.set_postfix(
                 loss=f"{result.losses[-1]:.4f}",
@@ -160,8 +203,11 @@ def train_field(
             bar.update(step + 1 - bar.n)
         if time_limit_s is not None and elapsed > time_limit_s:
             result.stopped_by_time = True
+            if checkpoints and step + 1 not in checkpoints:
+                checkpoint(step + 1)
             break
-    result.train_s = time.perf_counter() - t_start
+    result.train_s = clock() - t_start - paused
+    result.checkpoint_s = paused
     if bar is not None:
         bar.close()
     n_rays = result.steps_done * batch_rays

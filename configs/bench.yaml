@@ -22,6 +22,14 @@ claim_timeout_s: 86400
 progress: auto        # tqdm bar with loss / PSNR / rays/s: auto = on a terminal, true, false
 eval:
   chunk_rays: 4096
+# Anytime curve: PSNR on fixed held-out pixels at checkpoints spaced geometrically in steps (the
+# last step included), off the training clock and without touching the training RNG. Pixels, not
+# whole views, keep its cost under 10 % of training at the quick budget.
+curve:
+  points: 12      # checkpoints (fewer for short runs, where rounding merges them); 0: no curve
+  split: val      # held-out views: this split, or the test split when the dataset lacks it
+  views: 2        # its first `views` views ...
+  pixels: 512     # ... of which these many fixed pixels (same for every cell of a scene)
 
 hydra:
   job:

@@ -79,6 +79,19 @@ def test_multirun_writes_one_record_per_cell(sweep_dir):
         assert set(r["renders"]) >= {"render_000.png", "gt_000.png"}
 
 
+def test_record_has_its_anytime_curve_at_the_planned_checkpoints(sweep_dir):
+    from nvsbench.bench.evaluate import checkpoint_steps
+
+    for r in records(sweep_dir):
+        curve = r["curve"]
+        assert [p["step"] for p in curve] == checkpoint_steps(15, 12)  # budget.steps=15
+        times = [p["train_s"] for p in curve]
+        assert all(0 < a < b for a, b in zip(times, times[1:], strict=False))
+        assert times[-1] <= r["timing"]["train_s"] and r["timing"]["curve_eval_s"] > 0
+        assert all(0 < p["psnr"] < 100 for p in curve)
+        assert r["curve_set"] == {"split": "val", "views": 1, "pixels": 256}  # 16x16, 1 view
+
+
 def test_record_names_the_dataset_files_it_trained_on(sweep_dir):
     from nvsbench.bench.results import files_digest
 

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from nvsbench.bench import verdicts as V
 from nvsbench.bench.results import STATUS_OK, find_records
 
 # Published numbers, for context only: their scenes, resolutions and budgets differ from ours.
@@ -69,6 +70,12 @@ def load_frame(results_dir: Path) -> tuple[pd.DataFrame, list[dict], list[str]]:
                 "rays_per_s": (r.get("train") or {}).get("rays_per_s", np.nan),
                 "n_params": r.get("n_params"),
                 "error": r.get("error", ""),
+                "curve": r.get("curve"),
+                "per_view": {
+                    (r.get("seed"), i): v["psnr"]
+                    for i, v in enumerate(m.get("per_view") or [])
+                    if ok and "psnr" in v
+                },
                 "dir": r["_dir"],
             }
         )
@@ -162,9 +169,115 @@ def n_color_table(ok: pd.DataFrame, value: str = "psnr", floatfmt: str = ".2f") 
     return p.reset_index().to_markdown(index=False, floatfmt=floatfmt)
 
 
+def config_keys(df: pd.DataFrame) -> list[str]:
+    """The columns that name one configuration (its seeds are repeats of it)."""
+    return ["field", "integrator"] + (["n_color"] if budget_swept(df) else [])
+
+
+def pooled_per_view(g: pd.DataFrame) -> dict:
+    """``{(seed, view): psnr}`` over every seed's record of one configuration."""
+    out: dict = {}
+    for pv in g.per_view:
+        out.update(pv or {})
+    return out
+
+
+def within_noise_of_best(ok: pd.DataFrame) -> set[tuple[str, str]]:
+    """(field, integrator) pairs whose PSNR is within noise of their row's best integrator:
+    the paired 95 % CI of the difference to the best contains 0."""
+    marks = set()
+    for f, g in ok.groupby("field"):
+        means = g.groupby("integrator").psnr.mean()
+        if len(means) < 2:
+            continue
+        best = means.idxmax()
+        best_pv = pooled_per_view(g[g.integrator == best])
+        for integ in means.index.drop(best):
+            a, b = V.paired_samples(best_pv, pooled_per_view(g[g.integrator == integ]))
+            if len(a) and V.compare(a, b).verdict == V.NO_DIFFERENCE:
+                marks.update({(f, best), (f, integ)})
+    return marks
+
+
 def pivot_table(df: pd.DataFrame, value: str) -> str:
-    p = df.pivot_table(index="field", columns="integrator", values=value, aggfunc="mean")
-    return p.reset_index().to_markdown(index=False, floatfmt=".2f")
+    """``value`` per field (rows) × integrator (columns): the mean, ``mean ± std`` when a
+    configuration ran several seeds; PSNR entries within noise of their row's best get ≈."""
+    marks = within_noise_of_best(df) if value == "psnr" else set()
+    cells = {}
+    for (f, integ), g in df.groupby(["field", "integrator"]):
+        text = V.mean_pm_std(g[value].dropna())
+        cells[(f, integ)] = text + (" ≈" if (f, integ) in marks else "")
+    fields, integs = sorted(df.field.unique()), sorted(df.integrator.unique())
+    rows = [{"field": f, **{i: cells.get((f, i), "") for i in integs}} for f in fields]
+    return pd.DataFrame(rows).to_markdown(index=False, colalign=["left"] + ["right"] * len(integs))
+
+
+def at_time_table(ok: pd.DataFrame, times: list[float]) -> str:
+    """PSNR at each training time ``T`` read from each configuration's curves (mean ± std over
+    seeds); a configuration that never trained ``T`` s says so."""
+    rows = []
+    for key, g in ok.groupby(config_keys(ok), dropna=False):
+        row = dict(zip(config_keys(ok), key if isinstance(key, tuple) else (key,), strict=True))
+        for t in times:
+            row[f"PSNR at {t:g} s"] = V.at_time_cell(list(g.curve), t)
+        rows.append(row)
+    return pd.DataFrame(rows).to_markdown(index=False)
+
+
+def paired_comparisons(ok: pd.DataFrame) -> str | None:
+    """Every pair of integrators on one field and every pair of fields on one integrator:
+    mean ΔPSNR over views × seeds, its paired bootstrap 95 % CI and the verdict."""
+    rows = []
+    for same, other in (("field", "integrator"), ("integrator", "field")):
+        for value, g in ok.groupby(same):
+            names = sorted(g[other].unique())
+            for i, a_name in enumerate(names):
+                for b_name in names[i + 1 :]:
+                    a, b = V.paired_samples(
+                        pooled_per_view(g[g[other] == a_name]),
+                        pooled_per_view(g[g[other] == b_name]),
+                    )
+                    if not len(a):
+                        continue
+                    c = V.compare(a, b)
+                    rows.append(
+                        {
+                            same: value,
+                            "A": a_name,
+                            "B": b_name,
+                            "views × seeds": c.n,
+                            "ΔPSNR (A − B)": f"{c.mean:+.2f}",
+                            "95% CI": f"[{c.low:+.2f}, {c.high:+.2f}]",
+                            "A is": c.verdict,
+                        }
+                    )
+    if not rows:
+        return None
+    t = pd.DataFrame(rows)
+    t = t[["field", "integrator"] + [c for c in t.columns if c not in ("field", "integrator")]]
+    return t.fillna("").to_markdown(index=False, disable_numparse=True)
+
+
+def paired_comparisons_by_budget(ok: pd.DataFrame) -> str | None:
+    """:func:`paired_comparisons`, within each colour budget when n_color was swept."""
+    if not budget_swept(ok):
+        return paired_comparisons(ok)
+    parts = []
+    for n, g in ok.groupby("n_color"):
+        t = paired_comparisons(g)
+        if t:
+            parts += [f"n_color={int(n)}:", "", t, ""]
+    return "\n".join(parts) or None
+
+
+def one_seed_note(ok: pd.DataFrame) -> str | None:
+    """The caveat of a report whose every configuration ran one seed."""
+    if ok.empty or int(ok.groupby(config_keys(ok), dropna=False).seed.nunique().max()) > 1:
+        return None
+    return (
+        "Every configuration here ran one seed: its rankings rest on that seed (seed-to-seed "
+        "spread is not measured; the paired comparisons below cover views only)."
+    )
 
 
 def plot_psnr_vs_time(df: pd.DataFrame, path: Path) -> None:
@@ -187,6 +300,44 @@ def plot_psnr_vs_time(df: pd.DataFrame, path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def plot_curves(ok: pd.DataFrame, path: Path) -> bool:
+    """Anytime curves: held-out PSNR against training seconds (log x), one colour per field,
+    one line style and marker per integrator, every seed drawn, legend outside the axes."""
+    have = ok[ok.curve.map(bool)]
+    if have.empty:
+        return False
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fields, integs = sorted(have.field.unique()), sorted(have.integrator.unique())
+    colours = {f: plt.get_cmap("tab10")(i % 10) for i, f in enumerate(fields)}
+    styles = dict(zip(integs, ["-", "--", ":", "-.", (0, (5, 1, 1, 1))] * 4, strict=False))
+    markers = dict(zip(integs, "osD^vP*X" * 2, strict=False))
+    fig, ax = plt.subplots(figsize=(7.5, 4.5))
+    for (f, integ), g in have.groupby(["field", "integrator"]):
+        for k, curve in enumerate(g.curve):
+            ax.plot(
+                [p["train_s"] for p in curve],
+                [p["psnr"] for p in curve],
+                color=colours[f],
+                linestyle=styles[integ],
+                marker=markers[integ],
+                markersize=3,
+                linewidth=1.2,
+                label=f"{f} / {integ}" if k == 0 else None,
+            )
+    ax.set_xscale("log")
+    ax.set_xlabel("training time [s] (curve evaluation excluded)")
+    ax.set_ylabel("held-out PSNR [dB]")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=6, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return True
 
 
 def plot_psnr_vs_samples(df: pd.DataFrame, path: Path) -> None:
@@ -291,7 +442,11 @@ def papers_table() -> str:
 
 
 def write_report(
-    results_dir: Path, out: Path, title: str | None = None, extra_sections: list[Path] | None = None
+    results_dir: Path,
+    out: Path,
+    title: str | None = None,
+    extra_sections: list[Path] | None = None,
+    at_times: list[float] | None = None,
 ) -> tuple[Path, pd.DataFrame, list[str]]:
     results_dir, out = Path(results_dir), Path(out)
     df, records, problems = load_frame(results_dir)
@@ -312,9 +467,13 @@ def write_report(
             provenance(records),
             "",
         ]
+        comparisons = []
         for scene, g in df.groupby("scene"):
             lines += [f"## Scene `{scene}`", "", scene_table(g), ""]
             ok = g[g.status == STATUS_OK]
+            note = one_seed_note(ok)
+            if note:
+                lines += [note, ""]
             means = seed_mean_table(ok) if not ok.empty else None
             if means:
                 lines += ["Mean over seeds (std: sample standard deviation):", "", means, ""]
@@ -330,7 +489,25 @@ def write_report(
                     "",
                 ]
             if ok.integrator.nunique() > 1 and ok.field.nunique() > 1 and not budget_swept(ok):
-                lines += ["PSNR, field × integrator:", "", pivot_table(ok, "psnr"), ""]
+                lines += [
+                    "PSNR, field × integrator (mean ± std over seeds where several ran; ≈: "
+                    "within noise of the row's best, its paired 95% CI contains 0):",
+                    "",
+                    pivot_table(ok, "psnr"),
+                    "",
+                ]
+            if at_times and not ok.empty:
+                lines += [
+                    "PSNR at training time T, from each cell's anytime curve (the last "
+                    "checkpoint at or before T; held-out pixels, see curve_set in the records):",
+                    "",
+                    at_time_table(ok, at_times),
+                    "",
+                ]
+            if not ok.empty:
+                pc = paired_comparisons_by_budget(ok)
+                if pc:
+                    comparisons += [f"Scene `{scene}`:", "", pc, ""]
             if not ok.empty:
                 tag = str(scene).replace("/", "_")
                 p1, p2 = fig_dir / f"{tag}_psnr_vs_time.png", fig_dir / f"{tag}_psnr_vs_samples.png"
@@ -341,6 +518,9 @@ def write_report(
                     f"![PSNR vs colour samples]({_rel(p2, out.parent)})",
                     "",
                 ]
+                p4 = fig_dir / f"{tag}_curves.png"
+                if plot_curves(ok, p4):
+                    lines += [f"![PSNR vs training seconds]({_rel(p4, out.parent)})", ""]
                 p3 = fig_dir / f"{tag}_grid.png"
                 if image_grid(g, p3):
                     lines += [
@@ -349,6 +529,16 @@ def write_report(
                         f"![image grid]({_rel(p3, out.parent)})",
                         "",
                     ]
+        if comparisons:
+            lines += [
+                "## Paired comparisons (95% CI)",
+                "",
+                "ΔPSNR = A − B, the mean over test views × seeds, paired by view and seed; "
+                f"95% bootstrap CI (scipy.stats.bootstrap, BCa, {V.N_RESAMPLES} resamples). "
+                "better / worse: the CI excludes 0.",
+                "",
+                *comparisons,
+            ]
         failed = df[df.status != STATUS_OK]
         if not failed.empty:
             lines += [
@@ -390,9 +580,10 @@ def write_report(
 class ReportCallback:
     """Hydra callback: write the report when a multirun ends and print its path."""
 
-    def __init__(self, name: str, out_dir: str = "reports", extra_sections=None):
+    def __init__(self, name: str, out_dir: str = "reports", extra_sections=None, at_times=None):
         self.name, self.out_dir = name, out_dir
         self.extra_sections = list(extra_sections or [])
+        self.at_times = [float(t) for t in at_times] if at_times else None
 
     def on_multirun_end(self, config, **kwargs) -> None:
         out = Path(self.out_dir) / f"{self.name}.md"
@@ -401,6 +592,7 @@ class ReportCallback:
             out,
             title=self.name,
             extra_sections=[Path(p) for p in self.extra_sections],
+            at_times=self.at_times,
         )
         n_failed = int((df.status != STATUS_OK).sum()) if not df.empty else 0
         print(f"[nvs-report] {len(df)} cells, {n_failed} failed -> report: {path}")
@@ -440,12 +632,22 @@ def main(argv=None) -> int:
         default=None,
         help="with --strict: the number of cells the sweep should have produced",
     )
+    ap.add_argument(
+        "--at-time",
+        default=None,
+        help="comma-separated training seconds, e.g. 10,30,100: a 'PSNR at T s' table per scene",
+    )
     a = ap.parse_args(argv)
+    try:
+        at_times = [float(t) for t in a.at_time.split(",")] if a.at_time else None
+    except ValueError:
+        print(f"nvs-report: --at-time {a.at_time!r}: give seconds like 10,30,100", file=sys.stderr)
+        return 2
     if not a.results_dir.is_dir():
         print(f"nvs-report: {a.results_dir} is not a folder of results", file=sys.stderr)
         return 2
     out = a.out or Path("reports") / f"{a.results_dir.resolve().name}.md"
-    path, df, problems = write_report(a.results_dir, out, a.title, a.section)
+    path, df, problems = write_report(a.results_dir, out, a.title, a.section, at_times)
     n_failed = int((df.status != STATUS_OK).sum()) if not df.empty else 0
     print(f"[nvs-report] {len(df)} cells, {n_failed} failed -> report: {path}")
     if a.strict:

@@ -16,6 +16,8 @@ def make_record(
     n_color: int = 16,
     error: str = "",
     seed: int = 0,
+    curve: list | None = None,
+    per_view: list[float] | None = None,
 ) -> None:
     config = {
         "field": {"name": field},
@@ -41,9 +43,13 @@ def make_record(
     }
     if psnr is not None:
         rec["metrics"] = {"psnr": psnr, "ssim": 0.9}
+        if per_view is not None:
+            rec["metrics"]["per_view"] = [{"psnr": v, "ssim": 0.9} for v in per_view]
         rec["eval_counts"] = {"color_evals_per_ray": n_color, "density_evals_per_ray": n_color}
     else:
         rec["error"] = error
+    if curve is not None:
+        rec["curve"] = curve
     write_json_atomic(root / "toy" / rec["cell"] / "result.json", rec)
 
 

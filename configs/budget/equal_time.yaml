@@ -1,3 +1,9 @@
+# Kept beside the anytime curves (nvs-report --at-time): a curve point at T s is a run part-way
+# through a schedule sized for its step budget (learning rate still high, grids not yet
+# upsampled or pruned), so it understates what a method reaches when its whole schedule fits in
+# T s. --at-time answers "how good after T s of this run" from any one sweep; this budget answers
+# "how good with a schedule that ends at T s", at the cost of a calibration sweep.
+#
 # Equal wall time: every cell trains for about wall_s seconds with its whole schedule. The step
 # count is scaled from the same cell's record at budget `reference` under `calibrate_from`
 # (nvsbench.bench.run.wall_time_steps), so run that equal-steps sweep first, on the same machine with

@@ -13,8 +13,10 @@ hydra:
       scene: lego_truck,lego_brick,lego_glass
       field: nerf,nerf_sh,nsvf,dvgo,plenoxels,ngp,ours_grid
       integrator: quadrature,hierarchical,ours_trapezoid,ours_unbiased,ours_hierarchical
+      seed: 0,1,2   # three seeds: paired comparisons cover seed-to-seed spread
   callbacks:
     report:
       _target_: nvsbench.bench.report.ReportCallback
       name: matrix
+      at_times: [5, 10, 20]   # 'PSNR at T s' tables from the anytime curves
       out_dir: reports

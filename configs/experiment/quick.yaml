@@ -17,5 +17,6 @@ hydra:
     report:
       _target_: nvsbench.bench.report.ReportCallback
       name: quick
+      at_times: [5, 10, 20]   # 'PSNR at T s' tables from the anytime curves
       out_dir: reports
       extra_sections: [reports/perf.md]   # the nvs-perf section, included when present

@@ -17,4 +17,5 @@ hydra:
     report:
       _target_: nvsbench.bench.report.ReportCallback
       name: rvs_nerf
+      at_times: [10, 30, 60]   # 'PSNR at T s' tables from the anytime curves
       out_dir: reports

@@ -22,4 +22,5 @@ hydra:
     report:
       _target_: nvsbench.bench.report.ReportCallback
       name: smoke
+      at_times: [1, 2]   # 'PSNR at T s' tables from the anytime curves
       out_dir: ${results_dir}

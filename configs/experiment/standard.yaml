@@ -1,6 +1,7 @@
 # @package _global_
 # The quality targets: every field with NeRF quadrature on lego_truck (64x64) at the standard
-# budget, all 25 test views, then reports/standard.md. `nvs-bench -m experiment=standard`
+# budget, all 25 test views, three seeds (21 cells), then reports/standard.md.
+# `nvs-bench -m experiment=standard`
 defaults:
   - override /scene: lego_truck
   - override /budget: standard
@@ -13,8 +14,10 @@ hydra:
     params:
       field: nerf,nerf_sh,nsvf,dvgo,plenoxels,ngp,ours_grid
       integrator: quadrature
+      seed: 0,1,2   # three seeds: paired comparisons cover seed-to-seed spread
   callbacks:
     report:
       _target_: nvsbench.bench.report.ReportCallback
       name: standard
+      at_times: [10, 30, 60]   # 'PSNR at T s' tables from the anytime curves
       out_dir: reports

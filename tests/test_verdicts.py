@@ -1,0 +1,108 @@
+"""PSNR at a training time from curves; paired bootstrap comparisons and their verdicts."""
+
+from __future__ import annotations
+
+import numpy as np
+from test_report import make_record
+
+from nvsbench.bench import report
+from nvsbench.bench import verdicts as V
+
+# A cell trained 12 s, checkpoints at 1, 3, 9 and 12 s; one stopped early at 4 s.
+CURVE = [
+    {"step": 1, "train_s": 1.0, "psnr": 10.0},
+    {"step": 4, "train_s": 3.0, "psnr": 14.0},
+    {"step": 16, "train_s": 9.0, "psnr": 18.0},
+    {"step": 24, "train_s": 12.0, "psnr": 19.0},
+]
+STOPPED = CURVE[:2] + [{"step": 6, "train_s": 4.0, "psnr": 15.0}]
+
+
+def test_psnr_at_time_is_the_last_checkpoint_at_or_before_t():
+    assert V.psnr_at_time(CURVE, 3.0) == (14.0, "")  # exactly at a checkpoint
+    assert V.psnr_at_time(CURVE, 8.99) == (14.0, "")  # never the next one
+    assert V.psnr_at_time(CURVE, 10.0) == (18.0, "")
+    assert V.psnr_at_time(CURVE, 12.0) == (19.0, "")
+    value, why = V.psnr_at_time(STOPPED, 10.0)
+    assert value is None and why == "not reached (trained 4.0 s)"
+    value, why = V.psnr_at_time(CURVE, 0.5)
+    assert value is None and "before first checkpoint" in why
+    assert V.psnr_at_time(None, 1.0) == (None, "no curve")
+    # over seeds: mean ± sample std; one seed that cannot say makes the entry say why
+    assert V.at_time_cell([CURVE, CURVE], 10.0) == "18.00 ± 0.00"
+    assert V.at_time_cell([CURVE, STOPPED], 10.0).startswith("not reached")
+
+
+def test_identical_views_give_no_significant_difference():
+    a = np.array([20.1, 25.3, 18.7, 22.0, 30.2, 19.9])
+    c = V.compare(a, a.copy())
+    assert c.low <= 0.0 <= c.high and c.mean == 0.0
+    assert c.verdict == V.NO_DIFFERENCE
+
+
+def test_a_one_db_shift_on_every_view_is_better_and_minus_one_is_worse():
+    rng = np.random.default_rng(3)
+    b = rng.uniform(15, 30, size=25)
+    assert V.compare(b + 1.0, b).verdict == V.BETTER
+    assert V.compare(b - 1.0, b).verdict == V.WORSE
+    # with per-view noise around the shift, too
+    c = V.compare(b + 1.0 + rng.normal(0, 0.2, 25), b)
+    assert c.verdict == V.BETTER and c.low < 1.0 < c.high
+
+
+def test_pairing_matters():
+    """Views differ by several dB, A beats B by 0.3 dB on each: the paired interval excludes 0,
+    the unpaired one (two independent samples) does not."""
+    rng = np.random.default_rng(0)
+    b = rng.uniform(15, 30, size=20)
+    a = b + 0.3 + rng.normal(0, 0.05, 20)
+    paired, unpaired = V.compare(a, b), V.compare(a, b, paired=False)
+    assert paired.verdict == V.BETTER
+    assert unpaired.verdict == V.NO_DIFFERENCE and unpaired.low < 0 < unpaired.high
+    assert paired.mean == unpaired.mean
+
+
+def test_report_at_time_table_and_paired_section(tmp_path):
+    results = tmp_path / "results"
+    views = [20.0, 24.0, 18.0, 26.0]
+    for seed in (0, 1):
+        make_record(results, "nerf", "quadrature", 22.0, seed=seed, curve=CURVE, per_view=views)
+        make_record(
+            results,
+            "nerf",
+            "ours_trapezoid",
+            23.0,
+            seed=seed,
+            curve=STOPPED,
+            per_view=[v + 1.0 for v in views],
+        )
+        make_record(results, "plenoxels", "quadrature", 22.0, seed=seed, per_view=views)
+        make_record(results, "plenoxels", "ours_trapezoid", 22.0, seed=seed, per_view=views)
+    out = tmp_path / "r.md"
+    assert report.main([str(results), "-o", str(out), "--at-time", "3,10"]) == 0
+    text = out.read_text()
+    row = next(
+        line
+        for line in text.splitlines()
+        if "| nerf" in line and "| ours_trapezoid" in line and "not reached" in line
+    )
+    assert "14.00 ± 0.00" in row and "not reached (trained 4.0 s)" in row
+    assert "## Paired comparisons (95% CI)" in text
+    sec = text[text.index("## Paired comparisons") :]
+    better = next(
+        line for line in sec.splitlines() if "| nerf " in line and "ours_trapezoid" in line
+    )
+    assert "| ours_trapezoid | quadrature |" in better
+    assert "+1.00" in better and "better" in better
+    same = next(
+        line for line in sec.splitlines() if "| plenoxels " in line and "ours_trapezoid" in line
+    )
+    assert "no significant difference" in same
+    # the main table marks the plenoxels tie as within noise, not nerf's clear ranking
+    pivot = text[text.index("PSNR, field × integrator") :]
+    plen = next(line for line in pivot.splitlines() if line.startswith("| plenoxels"))
+    nerf = next(line for line in pivot.splitlines() if line.startswith("| nerf"))
+    assert plen.count("≈") == 2 and "≈" not in nerf
+    assert "rest on that seed" not in text  # two seeds ran
+    assert (out.parent / "r_files" / "toy_curves.png").stat().st_size > 0
+    assert report.main([str(results), "-o", str(out), "--at-time", "ten"]) == 2

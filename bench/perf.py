@@ -30,6 +30,18 @@ from nvsbench.scenes.cameras import generate_rays, ray_aabb
 ALL_FIELDS = "nerf,nerf_sh,nsvf,dvgo,plenoxels,ngp,ours_grid"
 ALL_INTEGRATORS = "quadrature,hierarchical,ours_trapezoid,ours_unbiased,ours_hierarchical"
 MATMUL_N = 2048  # square fp32 matmul used to measure the machine's peak
+# Column formats of the markdown table: fixed decimals and thousands separators, never 7.23e+03.
+PERF_FORMATS = {
+    "train_rays_per_s": ",.0f",
+    "render_ms_64": ",.1f",
+    "render_ms_128": ",.1f",
+    "peak_rss_mb": ",.0f",
+    "params": ",.0f",
+    "density_evals_per_ray": ".1f",
+    "color_evals_per_ray": ".1f",
+    "achieved_gflops": ".2f",
+    "frac_of_matmul_peak": ".4f",
+}
 
 
 def matmul_gflops(n: int = MATMUL_N, repeats: int = 10, device: str = "cpu") -> float:
@@ -47,6 +59,12 @@ def matmul_gflops(n: int = MATMUL_N, repeats: int = 10, device: str = "cpu") -> 
             torch.cuda.synchronize()
         best = min(best, time.perf_counter() - t0)
     return 2 * n**3 / best / 1e9
+
+
+def perf_table(df: pd.DataFrame) -> str:
+    """The markdown table, each number column in its :data:`PERF_FORMATS` format."""
+    floatfmt = [PERF_FORMATS.get(c, "") for c in df.columns]
+    return df.to_markdown(index=False, floatfmt=floatfmt, intfmt=",")
 
 
 def _sync(device: str) -> None:
@@ -231,7 +249,7 @@ def main(argv=None) -> int:
         ]
         if c in df
     ]
-    table = df[cols].to_markdown(index=False, floatfmt=".3g")
+    table = perf_table(df[cols])
     md = (
         f"## Performance (nvs-perf)\n\nScene `{a.scene}` (64×64 training rays), device "
         f"{device}, {torch.get_num_threads()} torch threads; fp32 matmul {MATMUL_N}² "

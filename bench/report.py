@@ -40,6 +40,8 @@ PAPERS_PUBLISHED = [
     ("ngp", "Instant-NGP (Müller et al. 2022)", 33.18, None),
 ]
 GRID_VIEWS = 3  # test views shown per cell in the image grid
+GRID_MIN_PX = 128  # each view is enlarged (integer factor, at least 2x) to at least this size
+ERROR_MAP_MAX = 0.25  # error-map colour scale: |render - gt| of 0.25 (of 1) and above is brightest
 
 
 def load_frame(results_dir: Path) -> tuple[pd.DataFrame, list[dict], list[str]]:
@@ -360,42 +362,67 @@ def plot_psnr_vs_samples(df: pd.DataFrame, path: Path) -> None:
     plt.close(fig)
 
 
+def error_map(render, gt):
+    """Per-pixel error ``|render − gt|`` (mean over RGB) as a colour image (magma, 0 to
+    :data:`ERROR_MAP_MAX`), the same scale for every tile."""
+    from matplotlib import colormaps
+    from PIL import Image
+
+    err = np.abs(np.asarray(render, float) - np.asarray(gt, float)).mean(axis=-1) / 255.0
+    rgba = colormaps["magma"](np.clip(err / ERROR_MAP_MAX, 0.0, 1.0))
+    return Image.fromarray((rgba[..., :3] * 255).astype(np.uint8))
+
+
 def image_grid(df: pd.DataFrame, path: Path, n_views: int = GRID_VIEWS) -> bool:
-    """Ground truth (first row) and each successful cell's renders on the same test views."""
+    """Ground truth (first row) and each successful cell's renders on the same test views, each
+    render followed by its per-pixel error map; views enlarged to at least GRID_MIN_PX."""
     from PIL import Image, ImageDraw
 
-    ok = df[df.status == STATUS_OK].sort_values(["field", "integrator"])
+    ok = df[df.status == STATUS_OK].sort_values(["field", "integrator", "seed"])
     if ok.empty:
         return False
     first = Path(ok.iloc[0].dir) / "renders"
     gts = sorted(first.glob("gt_*.png"))[:n_views]
     if not gts:
         return False
-    tiles = [("ground truth", [Image.open(p).convert("RGB") for p in gts])]
+    gt_imgs = [Image.open(p).convert("RGB") for p in gts]
+    rows = [("ground truth", [(g, None) for g in gt_imgs])]
     for _, row in ok.iterrows():
         d = Path(row.dir) / "renders"
-        imgs = [d / p.name.replace("gt_", "render_") for p in gts]
-        if all(p.exists() for p in imgs):
-            tiles.append(
-                (f"{row.field} / {row.integrator}", [Image.open(p).convert("RGB") for p in imgs])
+        paths = [d / p.name.replace("gt_", "render_") for p in gts]
+        if all(p.exists() for p in paths):
+            imgs = [Image.open(p).convert("RGB") for p in paths]
+            label = f"{row.field} / {row.integrator}" + (f" s{row.seed}" if row.seed else "")
+            rows.append(
+                (label, [(im, error_map(im, g)) for im, g in zip(imgs, gt_imgs, strict=True)])
             )
-    w, h = tiles[0][1][0].size
-    scale = max(1, 96 // max(w, h))
-    w, h = w * scale, h * scale
-    label_w = 150
-    canvas = Image.new("RGB", (label_w + w * len(gts), h * len(tiles)), "white")
+    w0, h0 = gt_imgs[0].size
+    scale = max(2, -(-GRID_MIN_PX // max(w0, h0)))  # at least 2x, integer (no resampling blur)
+    w, h = w0 * scale, h0 * scale
+    label_w, gap = 170, 6
+    pair_w = 2 * w + gap
+    canvas = Image.new("RGB", (label_w + pair_w * len(gts), h * len(rows)), "white")
     draw = ImageDraw.Draw(canvas)
-    for r, (label, imgs) in enumerate(tiles):
+    for r, (label, tiles) in enumerate(rows):
         draw.text((4, r * h + h // 2 - 5), label, fill="black")
-        for c, img in enumerate(imgs):
-            canvas.paste(img.resize((w, h), Image.NEAREST), (label_w + c * w, r * h))
+        for c, (img, err) in enumerate(tiles):
+            x = label_w + c * pair_w
+            canvas.paste(img.resize((w, h), Image.NEAREST), (x, r * h))
+            if err is not None:
+                canvas.paste(err.resize((w, h), Image.NEAREST), (x + w, r * h))
     canvas.save(path)
     return True
 
 
 def provenance(records: list[dict]) -> str:
     commits = sorted({(r.get("git") or {}).get("commit") or "unknown" for r in records})
-    dirty = any((r.get("git") or {}).get("dirty") for r in records)
+    dirty = sorted(
+        {
+            (r.get("git") or {}).get("commit") or "unknown"
+            for r in records
+            if (r.get("git") or {}).get("dirty")
+        }
+    )
     devices = sorted({(r.get("machine") or {}).get("device", "?") for r in records})
     procs = sorted({(r.get("machine") or {}).get("processor", "?") for r in records})
     threads = sorted({str((r.get("machine") or {}).get("torch_threads", "?")) for r in records})
@@ -405,8 +432,12 @@ def provenance(records: list[dict]) -> str:
     v = records[0].get("versions", {}) if records else {}
     lines = [
         f"- protocol: {', '.join(protos)}",
-        f"- commit: {', '.join(c[:12] for c in commits)}"
-        + (" (uncommitted changes)" if dirty else ""),
+        f"- code: commit {', '.join(c[:12] for c in commits)}"
+        + (
+            f"; records of {', '.join(c[:12] for c in dirty)} ran with uncommitted code changes"
+            if dirty
+            else " (committed code, no local changes)"
+        ),
         f"- device: {', '.join(devices)}; processor: {', '.join(procs)}; torch threads: "
         f"{', '.join(threads)}",
         "- versions: " + ", ".join(f"{k} {val}" for k, val in v.items() if val),
@@ -524,7 +555,8 @@ def write_report(
                 p3 = fig_dir / f"{tag}_grid.png"
                 if image_grid(g, p3):
                     lines += [
-                        "Test views: ground truth (top row), then each cell.",
+                        "Test views: ground truth (top row), then each cell, each render beside "
+                        f"its error map |render − gt| (magma, black 0 to bright {ERROR_MAP_MAX}).",
                         "",
                         f"![image grid]({_rel(p3, out.parent)})",
                         "",

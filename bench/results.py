@@ -42,7 +42,7 @@ PACKAGES = (
 # and scripts index it like any dict) while its keys and types are declared in one place.
 class GitInfo(TypedDict):
     commit: str | None  # HEAD, 40 hex digits
-    dirty: bool | None  # uncommitted changes to tracked files
+    dirty: bool | None  # uncommitted changes to the code (CODE_PATHS)
 
 
 class DatasetInfo(TypedDict):
@@ -248,8 +248,14 @@ def files_digest(meta: dict | None) -> str | None:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
+# The folders whose contents make the numbers: uncommitted changes elsewhere (a report being
+# regenerated under reports/, notes, tests) do not make a record's code "dirty".
+CODE_PATHS = ("bench", "methods", "scenes", "configs", "pyproject.toml")
+
+
 def git_info(repo_dir: Path | None = None) -> GitInfo:
-    """Commit hash and whether the work tree had uncommitted changes (``None`` outside git)."""
+    """Commit hash and whether the code (:data:`CODE_PATHS`) had uncommitted changes
+    (``None`` outside git)."""
     cwd = repo_dir or Path(__file__).resolve().parent.parent
     try:
         commit = subprocess.run(
@@ -257,7 +263,7 @@ def git_info(repo_dir: Path | None = None) -> GitInfo:
         ).stdout.strip()
         dirty = bool(
             subprocess.run(
-                ["git", "status", "--porcelain", "--untracked-files=no"],
+                ["git", "status", "--porcelain", "--untracked-files=no", "--", *CODE_PATHS],
                 cwd=cwd,
                 capture_output=True,
                 text=True,

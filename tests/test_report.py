@@ -115,3 +115,32 @@ def test_several_seeds_get_a_seed_column_and_a_mean_table(tmp_path):
         line for line in text.splitlines() if line.startswith("| nerf") and "|       3 |" in line
     )
     assert "21.33" in row and "1.53" in row
+
+
+def test_perf_table_numbers_read_without_exponents():
+    import pandas as pd
+
+    from nvsbench.bench.perf import perf_table
+
+    df = pd.DataFrame(
+        {
+            "field": ["nerf"],
+            "train_rays_per_s": [7234.5],
+            "render_ms_128": [1530.25],
+            "params": [89540],
+            "frac_of_matmul_peak": [0.000145],
+        }
+    )
+    table = perf_table(df)
+    assert "e+" not in table and "e-" not in table
+    assert "7,234" in table and "1,530.2" in table and "89,540" in table and "0.0001" in table
+
+
+def test_provenance_names_the_commit_and_whether_the_code_was_committed(tmp_path):
+    results = tmp_path / "results"
+    make_record(results, "nerf", "quadrature", 20.0)
+    out = tmp_path / "p.md"
+    report.main([str(results), "-o", str(out)])
+    text = out.read_text()
+    assert "commit 000000000000 (committed code, no local changes)" in text
+    assert "uncommitted" not in text.replace("no local changes", "")

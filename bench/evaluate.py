@@ -179,6 +179,9 @@ def pixel_psnr(field, integrator, data: RayBatch, chunk_rays: int = DEFAULT_CHUN
     field.eval()
     rgb = render_batch(field, integrator, data, chunk_rays)[0]
     field.train(was_training)
+    if not bool(torch.isfinite(rgb).all()):
+        # a diverging run: NaN on the curve, and the training loop's guard reports the failure
+        return float("nan")
     pred = quantize_uint8(rgb.cpu().numpy()).astype(np.float64) / UINT8_MAX
     gt = quantize_uint8(data.rgb.cpu().numpy()).astype(np.float64) / UINT8_MAX
     return psnr(pred[None], gt[None])

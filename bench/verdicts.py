@@ -20,6 +20,9 @@ N_RESAMPLES = 4999
 # Fixed, so that a report regenerated from the same records prints the same intervals.
 BOOTSTRAP_SEED = 0
 BETTER, WORSE, NO_DIFFERENCE = "better", "worse", "no significant difference"
+# Fewer (view, seed) pairs than this give an interval too unstable to call (the smoke budget's 2
+# test views): the verdict says so instead.
+MIN_PAIRS = 5
 
 
 # --- PSNR at a training time ---
@@ -75,6 +78,8 @@ class Comparison:
 
     @property
     def verdict(self) -> str:
+        if self.n < MIN_PAIRS:
+            return f"too few views × seeds ({self.n} < {MIN_PAIRS})"
         if self.low > 0:
             return BETTER
         if self.high < 0:

@@ -17,9 +17,20 @@ rerun: false          # true: rerun a completed cell (the old record moves to hi
 threads: null         # torch threads; null = cores / n_jobs
 n_jobs: 1             # parallel workers of the launcher (sets the thread split)
 compile: false        # torch.compile the field (bench/compile.py); compile_s is recorded apart
+# A cell's claim.json older than this is taken over (with a warning) by another worker; on the
+# same host a claim is also taken over as soon as its process is gone. Longer than any cell.
+claim_timeout_s: 86400
 progress: auto        # tqdm bar with loss / PSNR / rays/s: auto = on a terminal, true, false
 eval:
   chunk_rays: 4096
+# Anytime curve: PSNR on fixed held-out pixels at checkpoints spaced geometrically in steps (the
+# last step included), off the training clock and without touching the training RNG. Pixels, not
+# whole views, keep its cost under 10 % of training at the quick budget.
+curve:
+  points: 12      # checkpoints (fewer for short runs, where rounding merges them); 0: no curve
+  split: val      # held-out views: this split, or the test split when the dataset lacks it
+  views: 2        # its first `views` views ...
+  pixels: 512     # ... of which these many fixed pixels (same for every cell of a scene)
 
 hydra:
   job:
@@ -29,3 +40,8 @@ hydra:
   sweep:
     dir: ${results_dir}/.hydra/multirun/${now:%Y%m%d-%H%M%S}
     subdir: ${hydra.job.num}
+  callbacks:
+    # After a multirun: ok / failed / skipped and each failed cell's error; nvs-bench then exits
+    # 1 if any cell failed. Experiments add their report callback beside it.
+    summary:
+      _target_: nvsbench.bench.sweep.SweepSummary

@@ -244,7 +244,10 @@ def paired_comparisons(ok: pd.DataFrame) -> str | None:
     if not rows:
         return None
     t = pd.DataFrame(rows)
-    t = t[["field", "integrator"] + [c for c in t.columns if c not in ("field", "integrator")]]
+    # One integrator (or one field) gives rows of only one kind: both key columns, one empty.
+    t = t.reindex(
+        columns=["field", "integrator"] + [c for c in t.columns if c not in ("field", "integrator")]
+    )
     return t.fillna("").to_markdown(index=False, disable_numparse=True)
 
 

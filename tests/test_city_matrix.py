@@ -9,11 +9,13 @@ import subprocess
 import sys
 
 from nvsbench.bench.results import STATUS_OK, find_records
+from nvsbench.configs import CONFIG_DIR
 
 FIELDS = ["nerf", "nerf_sh", "nsvf", "dvgo", "plenoxels", "ngp", "ours_grid"]
-INTEGRATORS = ["quadrature", "hierarchical", "ours_trapezoid", "ours_unbiased", "ours_hierarchical"]
+# Every integrator config there is: a new one is covered with no test edited.
+INTEGRATORS = sorted(p.stem for p in (CONFIG_DIR / "integrator").glob("*.yaml"))
 # lego_city at 16 px: the thin parts are sub-pixel there, but every kind of part (printed,
-# glass) still reaches the rays, and the 35 cells take seconds each.
+# glass) still reaches the rays, and each cell takes seconds.
 TINY_CITY = [
     "scene=lego_city",
     "scene.resolution=16",

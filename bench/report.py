@@ -457,10 +457,11 @@ def seed_table(df: pd.DataFrame) -> str | None:
 
 def papers_table() -> str:
     rows = [
-        {"field": f, "paper": p, "PSNR": psnr, "SSIM": "" if s is None else f"{s:.3f}"}
+        {"field": f, "paper": p, "PSNR": f"{psnr:.2f}", "SSIM": "" if s is None else f"{s:.3f}"}
         for f, p, psnr, s in PAPERS_PUBLISHED
     ]
-    return _md(pd.DataFrame(rows))
+    # Formatted here: tabulate's number parsing would round SSIM to the PSNR's 2 places.
+    return pd.DataFrame(rows).to_markdown(index=False, disable_numparse=True)
 
 
 def write_report(

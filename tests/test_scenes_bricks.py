@@ -81,11 +81,18 @@ def test_glass_scene_has_semi_transparent_parts():
     assert s.has_transparency
 
 
-def test_plastic_materials_are_glossy_dielectrics():
+def test_plastic_materials_are_dielectrics_glossy_or_matte():
     for m in MATERIALS.values():
         assert m.metallic == 0.0
-        assert 0.0 < m.roughness <= 0.5  # specular highlights: view dependence
+        assert 0.0 < m.roughness <= 1.0
         assert all(0.0 <= c <= 1.0 for c in m.base_color)
+    # The ordinary plastics are glossy (specular highlights: view dependence); the matte_*
+    # variants (lego_city's matte plastics and prints) sit at the rough end.
+    for name, m in MATERIALS.items():
+        if name.startswith(("matte_", "print_matte")):
+            assert m.roughness >= 0.8, name
+        else:
+            assert m.roughness <= 0.5, name
 
 
 def test_unknown_scene_lists_choices():

@@ -446,7 +446,7 @@ def test_pruned_grid_skips_empty_voxels_without_changing_optical_depth(cls):
     assert hit.all()
     t = near[:, None] + (far - near)[:, None] * torch.linspace(0, 1, 7, dtype=torch.float64)
     along = f.optical_depth_along(rays)
-    full = GridOpticalDepth(f.vertex_sigma(), f.aabb, rays)  # no skipping
+    full = GridOpticalDepth(f.vertex_sigma(), f.aabb, rays, sparse=False)  # no skipping
     lam = along(t)
     torch.testing.assert_close(lam, full(t), rtol=1e-12, atol=1e-12)
     ref = simpson_optical_depth(f.vertex_sigma().detach(), f.aabb, rays, t)

@@ -142,3 +142,70 @@ def test_shape_errors():
         grid_optical_depth(v, AABB, rays, torch.zeros(3, 2, dtype=torch.float64))
     with pytest.raises(ValueError, match="vertex_sigma"):
         grid_optical_depth(v[None], AABB, rays, torch.zeros(2, 2, dtype=torch.float64))
+
+
+def zeroed_blocks(v):
+    """``v`` with most of the grid set to exactly 0 (clamped, not masked): two live blocks."""
+    z = torch.zeros_like(v)
+    z[1:4, 2:5, 1:4] = v[1:4, 2:5, 1:4]
+    z[6:8, 0:3, 5:8] = v[6:8, 0:3, 5:8]
+    return z
+
+
+def test_sparse_equals_dense_on_a_mostly_empty_grid():
+    """Only voxels with a non-zero corner are kept; Λ, its gradient (at positive vertices) and
+    the inverse must equal the dense reference that integrates every crossing segment."""
+    from nvsbench.methods.fields.grid_optical_depth import GridOpticalDepth, nonzero_voxels
+
+    rays = random_rays(64, seed=21)
+    near, far, hit = ray_aabb(rays.origins, rays.directions, AABB)
+    assert hit.all()
+    v = zeroed_blocks(random_vertex_sigma((9, 9, 9), seed=3, floor=0.05))
+    assert 0.02 < float(nonzero_voxels(v).float().mean()) < 0.3
+    g = torch.Generator().manual_seed(4)
+    t = near[:, None] + (far - near)[:, None] * torch.rand(64, 11, dtype=torch.float64, generator=g)
+    t = torch.cat([torch.zeros(64, 1, dtype=torch.float64), t, far[:, None] + 0.5], dim=1)
+    vs, vd = v.clone().requires_grad_(), v.clone().requires_grad_()
+    sparse, dense = GridOpticalDepth(vs, AABB, rays), GridOpticalDepth(vd, AABB, rays, sparse=False)
+    assert sparse.segments < 0.6 * dense.segments  # the structure shrank
+    lam = sparse(t)
+    torch.testing.assert_close(lam, dense(t), rtol=1e-12, atol=1e-12)
+    end = lam.detach()[:, -1]
+    assert float(end.max()) > 0 and float(end.min()) == 0  # some rays miss both
+    w = torch.rand(lam.shape, dtype=torch.float64, generator=g)
+    (gs,) = torch.autograd.grad((w * lam).sum(), vs)
+    (gd,) = torch.autograd.grad((w * dense(t)).sum(), vd)
+    live = v > 0
+    torch.testing.assert_close(gs[live], gd[live], rtol=1e-10, atol=1e-12)
+    assert bool((gs[~nonzero_voxels_vertices(v)] == 0).all())
+    # inverse: Λ(t') = τ on both, and the same t' (the smallest one on flat stretches)
+    tau = (lam - sparse(near[:, None])).detach()[:, 1:-1]
+    back_s, back_d = sparse.invert(tau, near, far), dense.invert(tau, near, far)
+    torch.testing.assert_close(back_s, back_d, rtol=0, atol=1e-9)
+    torch.testing.assert_close(sparse(back_s) - sparse(near[:, None]), tau, rtol=0, atol=1e-9)
+
+
+def nonzero_voxels_vertices(v):
+    """Vertices that are a corner of some voxel with a non-zero corner."""
+    from nvsbench.methods.encodings.vertex_mask import vertex_mask_from_voxels
+    from nvsbench.methods.fields.grid_optical_depth import nonzero_voxels
+
+    return vertex_mask_from_voxels(nonzero_voxels(v))
+
+
+def test_sparse_gradcheck_on_a_zeroed_grid():
+    """The sparse structure is differentiable where it keeps voxels (all vertex values of the
+    kept voxels perturbed; the zero ones stay 0, as a ReLU or a mask keeps them)."""
+    from nvsbench.methods.fields.grid_optical_depth import GridOpticalDepth
+
+    rays = random_rays(5, seed=22)
+    near, far, _ = ray_aabb(rays.origins, rays.directions, AABB)
+    base = zeroed_blocks(random_vertex_sigma((9, 9, 9), seed=5, floor=0.05))
+    live = base > 0
+    t = near[:, None] + (far - near)[:, None] * torch.linspace(0.1, 1.0, 5, dtype=torch.float64)
+
+    def lam(values):
+        v = torch.zeros_like(base).index_put((live.nonzero(as_tuple=True)), values)
+        return GridOpticalDepth(v, AABB, rays)(t)
+
+    assert torch.autograd.gradcheck(lam, (base[live].clone().requires_grad_(),))

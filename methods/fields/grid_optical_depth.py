@@ -7,12 +7,15 @@ interpolates activated vertex values (ours_grid, Plenoxels, DVGO configured
 activate-then-interpolate), which gain the :class:`~methods.fields.base.ExactOpticalDepth`
 capability from :class:`ExactGridOpticalDepth`.
 
-    Λ(t) = ∫_0^t σ(o + s d) ds = Σ_{segments below t} GL2(segment) + GL2([s_k, t])
+    Λ(t) = ∫_0^t σ(o + s d) ds = cum_k + GL2([start_k, min(t, end_k)])
 
-where ``s_k`` is the last crossing ≤ t (``searchsorted``). Inversion
-(:meth:`GridOpticalDepth.invert`) finds the segment by ``searchsorted`` on the cumulative Λ,
-recovers the cubic from 4 interior samples and solves the quartic Λ(s) = τ by safeguarded
-Newton (bisection fallback).
+over the segments between consecutive grid-plane crossings, of which only those in a voxel
+with a non-zero corner are kept (sparse: empty space costs one midpoint test per crossing and
+nothing else; the dense reference keeps them all); ``k`` is the last kept segment starting at
+or before ``t`` (``searchsorted``) and ``cum_k`` the sum of the kept segments before it.
+Inversion (:meth:`GridOpticalDepth.invert`) finds the segment by ``searchsorted`` on the
+cumulative Λ, recovers the cubic from 4 interior samples and solves the quartic Λ(s) = τ by
+safeguarded Newton (bisection fallback), only on the kept segments.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from __future__ import annotations
 import math
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor
 
 from nvsbench.methods.fields.base import RayOpticalDepth
@@ -53,63 +57,115 @@ def _check_vertex_sigma(vertex_sigma: Tensor) -> None:
         )
 
 
-def _cumulative(
-    vertex_sigma: Tensor, aabb: Tensor, rays: Rays, occupied=None
-) -> tuple[Tensor, Tensor]:
-    """Crossings ``s`` ``[n, K]`` and Λ at them ``[n, K]`` (Λ(s_0 = 0) = 0).
+def nonzero_voxels(vertex_sigma: Tensor) -> Tensor:
+    """Bool ``[Rx-1, Ry-1, Rz-1]``: voxels with a non-zero corner. With non-negative vertex
+    values a voxel whose 8 corners are 0 has σ ≡ 0 (trilinear weights times zeros), so it is
+    exactly empty whatever mask or activation made it so."""
+    v = vertex_sigma.detach()[None, None]
+    return F.max_pool3d(v, kernel_size=2, stride=1)[0, 0] > 0
 
-    ``occupied`` (world points ``[..., 3]`` → bool), when given, must be False only where σ ≡ 0
-    (e.g. a voxel whose 8 vertices are pruned): segments whose midpoint it rejects are not
-    integrated. A crossing segment lies in one voxel, so its midpoint decides for all of it.
+
+def _kept_segments(vertex_sigma: Tensor, aabb: Tensor, rays: Rays, a: Tensor, b: Tensor):
+    """Bool ``[n, m]``: segment ``[a, b]`` has non-zero length and its midpoint lies in the box,
+    in a voxel with a non-zero corner. Axis by axis on contiguous ``[n, m]`` tensors, in the
+    box's unit coordinates (the ray's, not the points', so one multiply-add per axis)."""
+    lo, ext = aabb[0], aabb[1] - aabb[0]
+    o_u, d_u = (rays.origins - lo) / ext, rays.directions / ext
+    mid = 0.5 * (a + b)
+    keep = b > a
+    flat = torch.zeros_like(mid, dtype=torch.long)
+    for axis, r in enumerate(vertex_sigma.shape):
+        u = torch.addcmul(o_u[:, axis : axis + 1], mid, d_u[:, axis : axis + 1])
+        keep &= (u >= 0.0) & (u <= 1.0)
+        # voxel index (u = 1 belongs to the last voxel; outside points are masked above)
+        flat = flat * (r - 1) + (u * (r - 1)).floor_().clamp_(0, r - 2).long()
+    return keep & nonzero_voxels(vertex_sigma).reshape(-1)[flat]
+
+
+def _segments(vertex_sigma: Tensor, aabb: Tensor, rays: Rays, sparse: bool = True):
+    """The crossing segments a ray's Λ is summed over: ``start``, ``end`` ``[n, m]`` (each
+    non-decreasing) and Λ at the segment starts' cumulative ``cum`` ``[n, m + 1]``
+    (``cum[:, 0] = 0``, ``cum[:, j + 1] = cum[:, j] + ∫_{start_j}^{end_j} σ``).
+
+    Dense (``sparse=False``, the reference): every segment between consecutive grid-plane
+    crossings, ``m = Rx + Ry + Rz``. Sparse: only segments of non-zero length whose voxel has a
+    non-zero corner (:func:`nonzero_voxels`; a segment lies in one voxel, its midpoint decides),
+    packed to the front of each row after a zero-length segment at the origin (so Λ on the
+    empty stretch before the first one reads 0 and the inverse keeps the smallest ``t``), and
+    padded with zero-length segments at the ray's last crossing; ``m`` is 1 + the largest
+    count over the rays. Between two packed segments σ ≡ 0, so Λ stays at ``cum`` there; the
+    two give the same Λ (the same non-zero terms summed in the same order).
     """
     s = voxel_crossings(rays, aabb, vertex_sigma.shape)
     a, b = s[:, :-1], s[:, 1:]
     o, d = rays.origins[:, None, :], rays.directions[:, None, :]
-    # Segments of zero length or outside the box contribute exactly 0: not evaluated.
-    mid = o + (0.5 * (a + b))[..., None] * d
-    u_mid = (mid - aabb[0]) / (aabb[1] - aabb[0])
-    skip = (b <= a) | ~inside_unit_box(u_mid)
-    if occupied is not None:
-        keep = (~skip).nonzero(as_tuple=True)
-        skip = skip.index_put(keep, ~occupied(mid[keep]))
+    if sparse:
+        keep = _kept_segments(vertex_sigma, aabb, rays, a, b)
+        n = s.shape[0]
+        m = int(keep.sum(dim=1).max()) + 1 if n else 1
+        rows, cols = keep.nonzero(as_tuple=True)
+        pos = (torch.cumsum(keep, dim=1) - 1 + 1)[rows, cols]  # after the origin segment
+        last = s[:, -1:].expand(n, m)
+        start, end = last.clone(), last.clone()
+        start[:, 0], end[:, 0] = 0.0, 0.0
+        start[rows, pos], end[rows, pos] = a[rows, cols], b[rows, cols]
+        valid = torch.zeros(n, m, dtype=torch.bool, device=s.device)
+        valid[rows, pos] = True
+        a, b, skip = start, end, ~valid
+    else:
+        a, b = a.contiguous(), b.contiguous()
+        mid = o + (0.5 * (a + b))[..., None] * d
+        skip = (b <= a) | ~inside_unit_box((mid - aabb[0]) / (aabb[1] - aabb[0]))
     seg = gl2_integral(vertex_sigma, aabb, o, d, a, b, skip)
     cum = torch.cat([seg.new_zeros(seg.shape[0], 1), torch.cumsum(seg, dim=1)], dim=1)
-    return s, cum
+    return a, b, cum
 
 
 class GridOpticalDepth(RayOpticalDepth):
-    """Exact Λ along fixed rays, the per-ray crossing structure built once for many queries.
+    """Exact Λ along fixed rays, the per-ray segment structure built once for many queries.
 
     An opacity-inversion render asks for Λ at the ray ends, inverts it and asks again at the
-    samples; building the crossings and their cumulative Λ once (with the gradient) serves all.
+    samples; building the segments and their cumulative Λ once (with the gradient) serves all.
 
     Args:
         vertex_sigma: ``[Rx, Ry, Rz]`` non-negative vertex densities over ``aabb`` (the
             gradient flows into it).
         aabb: ``[2, 3]``.
         rays: ``n_rays`` rays (unit directions, so ``t`` is a distance).
-        occupied: optional test of world points that is False only where σ ≡ 0
-            (see :func:`_cumulative`); such segments are skipped.
+        sparse: keep only the segments in voxels with a non-zero corner (the default: empty
+            space costs a midpoint test and nothing else); False integrates every crossing
+            segment (the dense reference). The two agree to rounding. Sparse treats a voxel
+            whose corners are all 0 as structure, not as a value: the derivative with respect
+            to those vertex values is 0 there (one-sided at 0; with a ReLU or a mask in front
+            the parameters' gradient is 0 there either way).
     """
 
-    def __init__(self, vertex_sigma: Tensor, aabb: Tensor, rays: Rays, occupied=None):
+    def __init__(self, vertex_sigma: Tensor, aabb: Tensor, rays: Rays, *, sparse: bool = True):
         _check_vertex_sigma(vertex_sigma)
         super().__init__(rays)
         self.vertex_sigma, self.aabb = vertex_sigma, aabb.to(vertex_sigma)
-        self.s, self.cum = _cumulative(vertex_sigma, self.aabb, rays, occupied)
+        self.start, self.end, self.cum = _segments(vertex_sigma, self.aabb, rays, sparse)
+
+    @property
+    def segments(self) -> int:
+        """Segments per ray in the structure (the padded width ``m``)."""
+        return self.start.shape[1]
 
     def __call__(self, t: Tensor) -> Tensor:
         """Λ(t) = ∫_0^t σ from each ray's origin, ``t`` ``[n_rays, n]`` ≥ 0 (negatives clamped
         to 0) → ``[n_rays, n]``, non-decreasing in ``t``."""
         _check_rays_t(self.rays, t)
-        return self._at(self.vertex_sigma, self.s, self.cum, t.clamp_min(0.0))
+        return self._at(self.vertex_sigma, self.start, self.end, self.cum, t.clamp_min(0.0))
 
-    def _at(self, vertex_sigma, s, cum, t):
-        k = torch.searchsorted(s, t.detach().contiguous(), right=True) - 1
-        k = k.clamp(0, s.shape[1] - 1)
-        s_k = torch.gather(s, 1, k)
+    def _at(self, vertex_sigma, start, end, cum, t):
+        # The last segment starting at or before t (segment 0 starts at the origin); past its
+        # end σ ≡ 0 up to the next one, so the partial integral stops at the end.
+        k = torch.searchsorted(start, t.detach().contiguous(), right=True) - 1
+        k = k.clamp(0, start.shape[1] - 1)
+        a_k = torch.gather(start, 1, k)
+        b_k = torch.minimum(torch.gather(end, 1, k), t)
         o, d = self.rays.origins[:, None, :], self.rays.directions[:, None, :]
-        return torch.gather(cum, 1, k) + gl2_integral(vertex_sigma, self.aabb, o, d, s_k, t)
+        return torch.gather(cum, 1, k) + gl2_integral(vertex_sigma, self.aabb, o, d, a_k, b_k)
 
     @torch.no_grad()
     def invert(self, tau: Tensor, near: Tensor, far: Tensor) -> Tensor:
@@ -126,51 +182,54 @@ class GridOpticalDepth(RayOpticalDepth):
         """
         _check_rays_t(self.rays, tau, "tau")
         vertex_sigma, aabb, rays = self.vertex_sigma.detach(), self.aabb, self.rays
-        s, cum = self.s.detach(), self.cum.detach()
-        near_t = near.to(s.dtype)[:, None].clamp_min(0.0)
-        tau = tau + self._at(vertex_sigma, s, cum, near_t)  # from the origin from here on
-        n_seg = s.shape[1] - 1
-        # Segment j covers [s_j, s_{j+1}]; take the first with cum[j + 1] >= tau.
+        start, end, cum = self.start.detach(), self.end.detach(), self.cum.detach()
+        near_t = near.to(start.dtype)[:, None].clamp_min(0.0)
+        tau = tau + self._at(vertex_sigma, start, end, cum, near_t)  # from the origin on
+        # Segment j covers [start_j, end_j]; take the first with cum[j + 1] >= tau (the packed
+        # segments are known to lie in the box: nothing is re-tested here).
         j = torch.searchsorted(cum[:, 1:].contiguous(), tau.contiguous(), right=False)
-        j = j.clamp(0, n_seg - 1)
-        a, b = torch.gather(s, 1, j), torch.gather(s, 1, j + 1)
+        j = j.clamp(0, start.shape[1] - 1)
+        a, b = torch.gather(start, 1, j), torch.gather(end, 1, j)
         base = torch.gather(cum, 1, j)
         length = b - a
+        dtype, device = start.dtype, start.device
         # The cubic σ(a + u L), u in [0, 1], from 4 interior samples (Lagrange → monomials).
-        nodes = torch.tensor(CUBIC_NODES, dtype=s.dtype, device=s.device)
-        vander = nodes[:, None] ** torch.arange(4, dtype=s.dtype, device=s.device)
+        nodes = torch.tensor(CUBIC_NODES, dtype=dtype, device=device)
+        vander = nodes[:, None] ** torch.arange(4, dtype=dtype, device=device)
         o, d = rays.origins[:, None, None, :], rays.directions[:, None, None, :]
         x = o + (a[..., None] + nodes * length[..., None])[..., None] * d
         coef = torch.linalg.solve(vander, grid_sigma(vertex_sigma, aabb, x)[..., None])[..., 0]
-        # P(u) = ∫_0^u σ(a + v L) dv / 1 (monomial antiderivative), Λ(a + u L) = base + L P(u).
-        anti = coef / torch.arange(1, 5, dtype=s.dtype, device=s.device)
+        # Λ(a + u L) = base + L P(u) with P(u) = ∫_0^u σ(a + v L) dv = Σ_k coef_k u^(k+1)/(k+1)
+        # and P'(u) = σ(a + u L); both by Horner.
+        c0, c1, c2, c3 = coef.unbind(-1)
+        p1, p2, p3, p4 = c0 * length, c1 * length / 2, c2 * length / 3, c3 * length / 4
+        s0, s1, s2, s3 = c0 * length, c1 * length, c2 * length, c3 * length
         target = tau - base
 
         def residual(u):
-            pw = u[..., None] ** torch.arange(1, 5, dtype=s.dtype, device=s.device)
-            return length * (anti * pw).sum(-1) - target
+            return u * (p1 + u * (p2 + u * (p3 + u * p4))) - target
 
         def slope(u):
-            pw = u[..., None] ** torch.arange(0, 4, dtype=s.dtype, device=s.device)
-            return length * (coef * pw).sum(-1)
+            return s0 + u * (s1 + u * (s2 + u * s3))
 
-        total = length * anti.sum(-1)
-        u = (target / total.clamp_min(torch.finfo(s.dtype).tiny)).clamp(0.0, 1.0)
+        total = p1 + p2 + p3 + p4
+        u = (target / total.clamp_min(torch.finfo(dtype).tiny)).clamp(0.0, 1.0)
         lo, hi = torch.zeros_like(u), torch.ones_like(u)
         tol = torch.clamp(
             INVERT_TOL * target.abs().clamp_min(1.0),
-            min=INVERT_ULPS * torch.finfo(s.dtype).eps * tau.abs().clamp_min(1.0),
+            min=INVERT_ULPS * torch.finfo(dtype).eps * tau.abs().clamp_min(1.0),
         )
         for _ in range(INVERT_MAX_ITERS):
             f = residual(u)
-            if bool((f.abs() <= tol).all()):
+            done = f.abs() <= tol
+            if bool(done.all()):
                 break
             lo = torch.where(f < 0, u, lo)
             hi = torch.where(f > 0, u, hi)
             g = slope(u)
             newton = u - f / torch.where(g > 0, g, torch.ones_like(g))
             ok = (g > 0) & (newton > lo) & (newton < hi)
-            u = torch.where(f.abs() <= tol, u, torch.where(ok, newton, 0.5 * (lo + hi)))
+            u = torch.where(done, u, torch.where(ok, newton, 0.5 * (lo + hi)))
         t = a + u * length
         # τ above the total along the ray: no solution, the ray ends at far.
         t = torch.where(tau > cum[:, -1:], far[:, None].expand_as(t), t)
@@ -180,13 +239,14 @@ class GridOpticalDepth(RayOpticalDepth):
 class ExactGridOpticalDepth:
     """The :class:`~methods.fields.base.ExactOpticalDepth` capability for a grid field whose σ
     is the trilinear interpolation of its non-negative ``vertex_sigma()`` over ``aabb`` (0
-    outside), with ``occupied(x)`` False only where σ ≡ 0. Mixed into ours_grid, Plenoxels and
-    DVGO (activate-then-interpolate), so all three integrate, skip and invert the same way."""
+    outside). Mixed into ours_grid, Plenoxels and DVGO (activate-then-interpolate), so all
+    three integrate, skip and invert the same way: a voxel is skipped when its 8 vertex values
+    are 0 (pruned, masked or clamped), read from ``vertex_sigma()`` itself."""
 
     def optical_depth_along(self, rays: Rays) -> GridOpticalDepth:
-        """Exact Λ along ``rays``, crossings built once for several queries and inversions;
-        voxels where ``occupied`` is False are not integrated."""
-        return GridOpticalDepth(self.vertex_sigma(), self.aabb, rays, occupied=self.occupied)
+        """Exact Λ along ``rays``, segments built once for several queries and inversions;
+        voxels whose vertex values are all 0 are not integrated."""
+        return GridOpticalDepth(self.vertex_sigma(), self.aabb, rays)
 
     def optical_depth(self, rays: Rays, t: Tensor) -> Tensor:
         """Exact Λ(t) = ∫_0^t σ ``[n_rays, n]`` from each ray's origin."""
@@ -266,5 +326,6 @@ __all__ = [
     "INVERT_TOL",
     "grid_optical_depth",
     "invert_grid_optical_depth",
+    "nonzero_voxels",
     "simpson_optical_depth",
 ]

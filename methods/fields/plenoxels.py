@@ -82,6 +82,8 @@ class Plenoxels(ExactGridOpticalDepth, GridField):
         prune_at, prune_threshold, prune_dilation: pruning schedule and rule.
         tv_density, tv_sh, tv_voxels: TV weights and voxels sampled per step (null: all).
         lr_density, lr_sh: per-tensor learning rates (None: the harness lr).
+        rmsprop_beta: None: the harness's Adam; a decay (paper: 0.95): RMSProp, as Adam with
+            β1 = 0 and β2 = ``rmsprop_beta`` on both tensors.
     """
 
     def __init__(
@@ -101,6 +103,7 @@ class Plenoxels(ExactGridOpticalDepth, GridField):
         tv_voxels: int | None = 8192,
         lr_density: float | None = None,
         lr_sh: float | None = None,
+        rmsprop_beta: float | None = None,
     ):
         super().__init__(aabb)
         res = as_resolution(resolution)
@@ -120,6 +123,7 @@ class Plenoxels(ExactGridOpticalDepth, GridField):
         # seeds before building the field (so a cell's seed fixes it).
         self._tv_gen = torch.Generator().manual_seed(int(torch.randint(2**31 - 1, (1,))))
         self.lrs = {"density": lr_density, "sh": lr_sh}
+        self.rmsprop_beta = None if rmsprop_beta is None else float(rmsprop_beta)
 
     @property
     def resolution(self) -> tuple[int, int, int]:
@@ -164,10 +168,16 @@ class Plenoxels(ExactGridOpticalDepth, GridField):
         return sum(terms) if terms else None
 
     def param_groups(self, lr: float) -> list[dict]:
-        return [
+        groups = [
             {"params": [self.density_raw], "lr": self.group_lr(lr, "density"), "name": "density"},
             {"params": [self.sh], "lr": self.group_lr(lr, "sh"), "name": "sh"},
         ]
+        if self.rmsprop_beta is not None:
+            # The paper's RMSProp: Adam without momentum (β1 = 0) is RMSProp with a
+            # bias-corrected running mean of squared gradients (β2 = its decay).
+            for g in groups:
+                g["betas"] = (0.0, self.rmsprop_beta)
+        return groups
 
     @torch.no_grad()
     def prune(self) -> None:

@@ -248,7 +248,7 @@ def paired_comparisons(ok: pd.DataFrame) -> str | None:
     t = t.reindex(
         columns=["field", "integrator"] + [c for c in t.columns if c not in ("field", "integrator")]
     )
-    return t.fillna("").to_markdown(index=False, disable_numparse=True)
+    return t.astype(object).fillna("").to_markdown(index=False, disable_numparse=True)
 
 
 def paired_comparisons_by_budget(ok: pd.DataFrame) -> str | None:
@@ -437,22 +437,75 @@ def provenance(records: list[dict]) -> str:
 
 
 def seed_table(df: pd.DataFrame) -> str | None:
+    """The seed study's models: our PSNR (mean over seeds) per scene and integrator beside the
+    seed's published PSNR."""
     present = df[df.field.isin(SEED_PUBLISHED) & (df.status == STATUS_OK)]
     if present.empty:
         return None
     rows = []
-    for (f, integ), g in present.groupby(["field", "integrator"]):
+    for (scene, f, integ), g in present.groupby(["scene", "field", "integrator"]):
         label, pub = SEED_PUBLISHED[f]
         rows.append(
             {
+                "scene": scene,
                 "model": label,
                 "field": f,
                 "integrator": integ,
+                "seeds": g.seed.nunique(),
                 "ours PSNR": g.psnr.mean(),
                 "seed published PSNR": pub,
             }
         )
     return _md(pd.DataFrame(rows))
+
+
+# Orderings the seed states beyond its published means: (better, worse, the seed's words).
+SEED_EXTRA_CLAIMS = (("ours_grid31", "ours_grid15", "31 grid points over 15"),)
+
+
+def seed_claims(df: pd.DataFrame) -> str | None:
+    """Each ordering the seed's numbers imply between consecutive models (sorted by its
+    published PSNR), plus :data:`SEED_EXTRA_CLAIMS`, tested per scene and integrator on our
+    records with the paired comparison: holds (our CI says the same), reversed (our CI says the
+    opposite) or not resolved (the CI contains 0)."""
+    ok = df[df.status == STATUS_OK]
+    ranked = sorted(SEED_PUBLISHED, key=lambda f: SEED_PUBLISHED[f][1], reverse=True)
+    claims = [
+        (
+            hi,
+            lo,
+            f"{SEED_PUBLISHED[hi][0]} {SEED_PUBLISHED[hi][1]:.2f} > "
+            f"{SEED_PUBLISHED[lo][0]} {SEED_PUBLISHED[lo][1]:.2f}",
+        )
+        for hi, lo in zip(ranked[:-1], ranked[1:], strict=True)
+    ] + list(SEED_EXTRA_CLAIMS)
+    rows = []
+    for (scene, integ), g in ok.groupby(["scene", "integrator"]):
+        for hi, lo, words in claims:
+            a, b = g[g.field == hi], g[g.field == lo]
+            if a.empty or b.empty:
+                continue
+            xa, xb = V.paired_samples(pooled_per_view(a), pooled_per_view(b))
+            if not len(xa):
+                continue
+            c = V.compare(xa, xb)
+            verdict = {"better": "holds", "worse": "reversed"}.get(c.verdict, "not resolved")
+            rows.append(
+                {
+                    "scene": scene,
+                    "integrator": integ,
+                    "the seed's claim": words,
+                    "A": hi,
+                    "B": lo,
+                    "views × seeds": c.n,
+                    "ΔPSNR (A − B)": f"{c.mean:+.2f}",
+                    "95% CI": f"[{c.low:+.2f}, {c.high:+.2f}]",
+                    "here": verdict,
+                }
+            )
+    if not rows:
+        return None
+    return pd.DataFrame(rows).to_markdown(index=False, disable_numparse=True)
 
 
 def papers_table() -> str:
@@ -577,12 +630,24 @@ def write_report(
                 "## The seed's linear + square study",
                 "",
                 "The seed's published numbers come from its own scenes and protocol; "
-                "our scenes (generated Lego-like meshes, 64×64, white background) differ, "
+                "our scenes (generated Lego-like meshes, white background) differ, "
                 "so compare orderings, not values.",
                 "",
                 st,
                 "",
             ]
+            claims = seed_claims(df)
+            if claims:
+                lines += [
+                    "Which of the seed's orderings hold here: each claim A > B tested on our "
+                    "records with the paired 95% CI above (holds / reversed: the CI excludes 0 "
+                    "on the claimed / the opposite side). Each cell ran its field's own step "
+                    "budget; the 'PSNR at T s' tables above compare the same cells at equal "
+                    "training seconds.",
+                    "",
+                    claims,
+                    "",
+                ]
     for sec in extra_sections or []:
         if Path(sec).exists():
             lines += [Path(sec).read_text().strip(), ""]

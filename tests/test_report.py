@@ -144,3 +144,32 @@ def test_provenance_names_the_commit_and_whether_the_code_was_committed(tmp_path
     text = out.read_text()
     assert "commit 000000000000 (committed code, no local changes)" in text
     assert "uncommitted" not in text.replace("no local changes", "")
+
+
+def test_seed_claims_hold_reverse_or_stay_unresolved(tmp_path):
+    """The seed says nerf_square > nerf and fourier15 > nerf_square (by its published means):
+    records where the first is clearly true, the second clearly false, and 31 vs 15 grid
+    points a tie must read holds / reversed / not resolved, each on its own row."""
+    results = tmp_path / "results"
+    views = [0.3 * ((7 * i) % 5) for i in range(12)]  # view-to-view spread, shared by cells
+
+    def cell(field, offset, jitter=0.0):
+        pv = [20.0 + offset + v + jitter * (-1) ** i for i, v in enumerate(views)]
+        make_record(results, field, "quadrature", sum(pv) / len(pv), per_view=pv)
+
+    cell("nerf", 0.0)
+    cell("nerf_square", 1.0)  # the seed's claim holds
+    cell("fourier15", -2.0)  # the seed says fourier15 > nerf_square: reversed here
+    cell("ours_grid15", 0.0)
+    cell("ours_grid31", 0.0, jitter=0.5)  # a tie with noise: not resolved
+    out = tmp_path / "seed.md"
+    report.write_report(results, out)
+    rows = {
+        (cols[3], cols[4]): cols[-1]
+        for line in out.read_text().splitlines()
+        if line.startswith("| toy ")
+        and len(cols := [c.strip() for c in line.split("|")[1:-1]]) == 9
+    }
+    assert rows[("nerf_square", "nerf")] == "holds"
+    assert rows[("fourier15", "nerf_square")] == "reversed"
+    assert rows[("ours_grid31", "ours_grid15")] == "not resolved"

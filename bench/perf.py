@@ -34,6 +34,8 @@ MATMUL_N = 2048  # square fp32 matmul used to measure the machine's peak
 # Column formats of the markdown table: fixed decimals and thousands separators, never 7.23e+03.
 PERF_FORMATS = {
     "train_rays_per_s": ",.0f",
+    "step_ms": ",.1f",
+    "compile_s": ",.1f",
     "render_ms_64": ",.1f",
     "render_ms_128": ",.1f",
     "peak_rss_mb": ",.0f",
@@ -63,8 +65,9 @@ def matmul_gflops(n: int = MATMUL_N, repeats: int = 10, device: str = "cpu") -> 
 
 
 def perf_table(df: pd.DataFrame) -> str:
-    """The markdown table, each number column in its :data:`PERF_FORMATS` format."""
-    floatfmt = [PERF_FORMATS.get(c, "") for c in df.columns]
+    """The markdown table, each number column in its :data:`PERF_FORMATS` format (step ratios
+    ``step_vs_*`` to 3 decimals)."""
+    floatfmt = [".3f" if c.startswith("step_vs_") else PERF_FORMATS.get(c, "") for c in df.columns]
     return df.to_markdown(index=False, floatfmt=floatfmt, intfmt=",")
 
 

@@ -1,4 +1,4 @@
-# The README's main job: the whole matrix on lego_truck 64x64 (35 cells) within 30 minutes on
+# The README's main job: the whole matrix on lego_truck 64x64 (42 cells) within 30 minutes on
 # 2 cores; measured 10 min (2 torch threads, sequential launcher). Tuned on: lego_truck 64x64
 # only (each field's steps.quick).
 name: quick

@@ -169,6 +169,12 @@ class OpacitySource:
         """σ(t) ``[n_rays, m]`` of this source, detached (for the IFT denominator)."""
         raise NotImplementedError
 
+    def sigma_with_graph(self, t: Tensor, field_sigma: Tensor) -> Tensor:
+        """σ(t) ``[n_rays, m]`` as this source's Λ integrates it, with its graph to the density
+        parameters; ``field_sigma`` is the field's own σ at ``t`` (evaluated, with gradient,
+        by the caller)."""
+        raise NotImplementedError
+
     def place(self, frac: Tensor) -> Tensor:
         """Differentiable samples t = O^{-1}(frac·y_max) ``[n_rays, m]``."""
         tau = levels_to_tau(frac, self.lam_far)
@@ -209,6 +215,9 @@ class ExactOpacity(OpacitySource):
             s = query_field(self.field, self.rays, t, color=False)
             self.density_evals += s.density_evals
             return s.sigma
+
+    def sigma_with_graph(self, t: Tensor, field_sigma: Tensor) -> Tensor:
+        return field_sigma  # Λ is the exact integral of the field's own σ
 
 
 class SplineOpacity(OpacitySource):
@@ -265,6 +274,10 @@ class SplineOpacity(OpacitySource):
     def sigma(self, t: Tensor) -> Tensor:
         with torch.no_grad():
             return spline_density(self.knots_t, self.knots_sigma, t)
+
+    def sigma_with_graph(self, t: Tensor, field_sigma: Tensor) -> Tensor:
+        # Λ integrates the spline: σ between knots, its gradient through the knot densities
+        return spline_density(self.knots_t, self.knots_sigma, t)
 
 
 def _colour_at(field, rays: Rays, t: Tensor, active: Tensor):

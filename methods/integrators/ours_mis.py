@@ -74,7 +74,6 @@ from nvsbench.methods.integrators.opacity_inversion import (
 )
 from nvsbench.methods.integrators.query import query_field
 from nvsbench.methods.integrators.sampling import stratified_levels
-from nvsbench.methods.numerics.spline import spline_density
 from nvsbench.methods.rays import Rays
 
 # Share M / N of the colour evaluations spent on samples uniform in t (the defensive part of the
@@ -220,7 +219,7 @@ class OursMIS(OpacityInversion):
         y_max = src.y_max
         active = y_max > EMPTY_RAY_OPACITY
         lam = src.lam(t)
-        sigma = s.sigma if src.exact else spline_density(src.knots_t, src.knots_sigma, t)
+        sigma = src.sigma_with_graph(t, s.sigma)
         p = sigma * torch.exp(-lam)  # [n_rays, N], graph to the density parameters
         y_hat = y_max.detach()
         with torch.no_grad():

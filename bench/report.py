@@ -205,9 +205,9 @@ def pivot_table(df: pd.DataFrame, value: str) -> str:
 def at_time_table(ok: pd.DataFrame, times: list[float]) -> str:
     """PSNR at each training time ``T`` read from each configuration's curves (mean ± std over
     seeds); a configuration that never trained ``T`` s says so."""
-    rows = []
-    for key, g in ok.groupby(config_keys(ok), dropna=False):
-        row = dict(zip(config_keys(ok), key if isinstance(key, tuple) else (key,), strict=True))
+    rows, keys = [], config_keys(ok)
+    for key, g in ok.groupby(keys, dropna=False):
+        row = dict(zip(keys, key if isinstance(key, tuple) else (key,), strict=True))
         for t in times:
             row[f"PSNR at {t:g} s"] = V.at_time_cell(list(g.curve), t)
         rows.append(row)

@@ -17,4 +17,5 @@ hydra:
     report:
       _target_: nvsbench.bench.report.ReportCallback
       name: rvs_grids
+      at_times: [20, 60, 120, 180]   # 'PSNR at T s' tables from the anytime curves
       out_dir: reports

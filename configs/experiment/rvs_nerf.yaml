@@ -20,3 +20,4 @@ hydra:
       name: rvs_nerf
       at_times: [10, 30, 60]   # 'PSNR at T s' tables from the anytime curves
       out_dir: reports
+      extra_sections: [reports/rvs_nerf_step.md]   # the interleaved nvs-perf step times

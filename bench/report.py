@@ -202,6 +202,24 @@ def pivot_table(df: pd.DataFrame, value: str) -> str:
     return pd.DataFrame(rows).to_markdown(index=False, colalign=["left"] + ["right"] * len(integs))
 
 
+def late_gain_table(ok: pd.DataFrame) -> str | None:
+    """Per configuration: its steps and the PSNR its curve gained over the second half of
+    them (mean ± std over seeds): near 0, the budget let it converge; large, it was still
+    improving when the budget ended."""
+    rows, keys = [], config_keys(ok)
+    for key, g in ok.groupby(keys, dropna=False):
+        gains = [V.late_gain(c) for c in g.curve]
+        if any(v is None for v, _ in gains):
+            continue
+        row = dict(zip(keys, key if isinstance(key, tuple) else (key,), strict=True))
+        row["steps"] = max(int(c[-1]["step"]) for c in g.curve)
+        row["PSNR gain over the second half (dB)"] = V.mean_pm_std([v for v, _ in gains])
+        rows.append(row)
+    if not rows:
+        return None
+    return pd.DataFrame(rows).to_markdown(index=False, disable_numparse=True)
+
+
 def at_time_table(ok: pd.DataFrame, times: list[float]) -> str:
     """PSNR at each training time ``T`` read from each configuration's curves (mean ± std over
     seeds); a configuration that never trained ``T`` s says so."""
@@ -580,6 +598,16 @@ def write_report(
                     at_time_table(ok, at_times),
                     "",
                 ]
+                late = late_gain_table(ok)
+                if late:
+                    lines += [
+                        "Still improving when the budget ended? PSNR on the curve's held-out "
+                        "pixels at the last step minus at the last checkpoint in the first half "
+                        "of the steps:",
+                        "",
+                        late,
+                        "",
+                    ]
             if not ok.empty:
                 pc = paired_comparisons_by_budget(ok)
                 if pc:

@@ -46,6 +46,19 @@ def psnr_at_time(curve: list[dict] | None, t: float) -> tuple[float | None, str]
     return float(before[-1]["psnr"]), ""
 
 
+def late_gain(curve: list[dict] | None, frac: float = 0.5) -> tuple[float | None, int | None]:
+    """How much a run was still improving when its budget ended: PSNR at the last checkpoint
+    minus PSNR at the last checkpoint at or before ``frac`` of its steps, and that step.
+    ``(None, None)`` without a curve or without a checkpoint that early."""
+    if not curve:
+        return None, None
+    last = curve[-1]
+    early = [p for p in curve if p["step"] <= frac * last["step"]]
+    if not early:
+        return None, None
+    return float(last["psnr"] - early[-1]["psnr"]), int(early[-1]["step"])
+
+
 def at_time_cell(curves: list[list[dict] | None], t: float) -> str:
     """One table entry: the mean over seeds of PSNR at ``t`` (± std when several), or the
     first reason a seed's curve cannot say."""

@@ -33,6 +33,14 @@ def test_psnr_at_time_is_the_last_checkpoint_at_or_before_t():
     assert V.at_time_cell([CURVE, STOPPED], 10.0).startswith("not reached")
 
 
+def test_late_gain_is_the_second_half_of_the_steps():
+    # 24 steps: the last checkpoint at or before step 12 is step 4 (14 dB); the end is 19 dB
+    assert V.late_gain(CURVE) == (5.0, 4)
+    assert V.late_gain(CURVE, frac=0.7) == (1.0, 16)  # step 16 <= 0.7 * 24
+    assert V.late_gain(None) == (None, None)
+    assert V.late_gain([{"step": 10, "train_s": 1.0, "psnr": 20.0}]) == (None, None)
+
+
 def test_identical_views_give_no_significant_difference():
     a = np.array([20.1, 25.3, 18.7, 22.0, 30.2, 19.9])
     c = V.compare(a, a.copy())

@@ -12,7 +12,7 @@ import torch
 
 from nvsbench.bench.oned import _jacobians, gap_correction
 from nvsbench.methods.fields.volume1d import Volume1DField
-from nvsbench.methods.integrators.opacity_inversion import EMPTY_RAY_OPACITY, OursUnbiased
+from nvsbench.methods.integrators.opacity_inversion import OursUnbiased
 from nvsbench.methods.integrators.ours_mis import OursMIS, mis_density_path, mis_weights
 
 SEEDS = 50  # seeds of the unbiasedness test (issue 12 asks for >= 50)
@@ -82,10 +82,8 @@ def test_value_is_ours_unbiased_for_the_same_random_numbers(profile, use_exact):
         torch.testing.assert_close(a.rgb, b.rgb, rtol=0, atol=1e-14)
         torch.testing.assert_close(a.depth, b.depth, rtol=0, atol=1e-14)
         torch.testing.assert_close(a.opacity, b.opacity, rtol=0, atol=0)
-        # Every ray gets its uniform samples, only rays with opacity their quantiles (20
-        # jittered knots can miss glass: an empty ray, 4 colour evaluations instead of 16).
-        n_active = int((a.opacity.detach() > EMPTY_RAY_OPACITY).sum())
-        assert a.color_evals == 16 * n_active + 4 * (2 - n_active)
+        # Every ray gets its uniform samples (20 jittered knots can miss glass: an empty ray).
+        assert a.color_evals == 2 * 16
     # Without gradients all N colour evaluations are quantiles: exactly ours_unbiased(N).
     with torch.no_grad():
         a = mis.render(

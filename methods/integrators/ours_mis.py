@@ -56,8 +56,7 @@ evaluation itself (one ``forward``) and Λ(t) from one ``optical_depth`` call at
 with a density spline (fields without one) σ and Λ are the spline's, so the gradient is that of
 the colour of the spline's opacity, which is what the value estimates, and flows to the field
 through the knot densities. Rays with y_max = 0 keep the uniform samples only (weights L / M):
-their density gradient is what grows density from an empty start; their quantile samples,
-whose weight is 0, are not evaluated (as in ``ours_unbiased``).
+their density gradient is what grows density from an empty start.
 """
 
 from __future__ import annotations
@@ -72,9 +71,8 @@ from nvsbench.methods.integrators.opacity_inversion import (
     EMPTY_RAY_OPACITY,
     OpacityInversion,
     OursUnbiased,
-    _colour_at,
 )
-from nvsbench.methods.integrators.query import FieldSamples, query_field
+from nvsbench.methods.integrators.query import query_field
 from nvsbench.methods.integrators.sampling import stratified_levels
 from nvsbench.methods.rays import Rays
 
@@ -203,18 +201,9 @@ class OursMIS(OpacityInversion):
         u = stratified_levels((n_rays, n_u), jitter=train, generator=generator, **kw)
         t_u = src.near[:, None] + (src.far - src.near)[:, None] * u  # the field's tight bounds
         t = torch.cat([t_q, t_u], -1)
-        # Every ray needs its uniform samples (an empty ray's gradient grows density); the
-        # quantile samples are evaluated only on rays with opacity, as ours_unbiased does
-        # (elsewhere their weight is 0 in the value and in the density path alike).
-        active = src.y_max > EMPTY_RAY_OPACITY
-        sigma_q, rgb_q, evals_q = _colour_at(field, rays, t_q, active)
-        s_u = query_field(field, rays, t_u)
-        s = FieldSamples(
-            torch.cat([sigma_q, s_u.sigma], -1),
-            torch.cat([rgb_q, s_u.rgb], 1),
-            evals_q + s_u.density_evals,
-            evals_q + s_u.color_evals,
-        )
+        # Every ray needs its uniform samples (an empty ray's gradient grows density), so all
+        # rays are evaluated; quantile samples on rays without opacity get weight 0.
+        s = query_field(field, rays, t)
         y_max = src.y_max
         y_edges = edges * y_max[:, None]
         colour = stratified_in_y(y_edges, s.rgb[:, :n_q])

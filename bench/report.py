@@ -211,7 +211,7 @@ def late_gain_table(ok: pd.DataFrame) -> str | None:
         gains = [V.late_gain(c) for c in g.curve]
         if any(v is None for v, _ in gains):
             continue
-        row = dict(zip(keys, key if isinstance(key, tuple) else (key,), strict=True))
+        row = key_row(keys, key)
         row["steps"] = max(int(c[-1]["step"]) for c in g.curve)
         row["PSNR gain over the second half (dB)"] = V.mean_pm_std([v for v, _ in gains])
         rows.append(row)
@@ -225,11 +225,25 @@ def at_time_table(ok: pd.DataFrame, times: list[float]) -> str:
     seeds); a configuration that never trained ``T`` s says so."""
     rows, keys = [], config_keys(ok)
     for key, g in ok.groupby(keys, dropna=False):
-        row = dict(zip(keys, key if isinstance(key, tuple) else (key,), strict=True))
+        row = key_row(keys, key)
         for t in times:
             row[f"PSNR at {t:g} s"] = V.at_time_cell(list(g.curve), t)
         rows.append(row)
     return pd.DataFrame(rows).to_markdown(index=False)
+
+
+def comparison_columns(c) -> dict:
+    """A :class:`~nvsbench.bench.verdicts.Comparison` as table columns: pairs, ΔPSNR, 95 % CI."""
+    return {
+        "views × seeds": c.n,
+        "ΔPSNR (A − B)": f"{c.mean:+.2f}",
+        "95% CI": f"[{c.low:+.2f}, {c.high:+.2f}]",
+    }
+
+
+def key_row(keys: list[str], key) -> dict:
+    """A groupby key (a scalar for one column) as ``{column: value}``."""
+    return dict(zip(keys, key if isinstance(key, tuple) else (key,), strict=True))
 
 
 def paired_comparisons(ok: pd.DataFrame) -> str | None:
@@ -253,9 +267,7 @@ def paired_comparisons(ok: pd.DataFrame) -> str | None:
                             same: value,
                             "A": a_name,
                             "B": b_name,
-                            "views × seeds": c.n,
-                            "ΔPSNR (A − B)": f"{c.mean:+.2f}",
-                            "95% CI": f"[{c.low:+.2f}, {c.high:+.2f}]",
+                            **comparison_columns(c),
                             "A is": c.verdict,
                         }
                     )
@@ -515,9 +527,7 @@ def seed_claims(df: pd.DataFrame) -> str | None:
                     "the seed's claim": words,
                     "A": hi,
                     "B": lo,
-                    "views × seeds": c.n,
-                    "ΔPSNR (A − B)": f"{c.mean:+.2f}",
-                    "95% CI": f"[{c.low:+.2f}, {c.high:+.2f}]",
+                    **comparison_columns(c),
                     "here": verdict,
                 }
             )

@@ -23,9 +23,9 @@ from __future__ import annotations
 import math
 
 import torch
-import torch.nn.functional as F
 from torch import Tensor
 
+from nvsbench.methods.encodings.vertex_mask import voxel_mask_from_vertices
 from nvsbench.methods.fields.base import RayOpticalDepth
 from nvsbench.methods.numerics.interpolation import inside_unit_box, trilinear
 from nvsbench.methods.numerics.voxel_crossing import gl2_integral, grid_sigma, voxel_crossings
@@ -61,8 +61,7 @@ def nonzero_voxels(vertex_sigma: Tensor) -> Tensor:
     """Bool ``[Rx-1, Ry-1, Rz-1]``: voxels with a non-zero corner. With non-negative vertex
     values a voxel whose 8 corners are 0 has σ ≡ 0 (trilinear weights times zeros), so it is
     exactly empty whatever mask or activation made it so."""
-    v = vertex_sigma.detach()[None, None]
-    return F.max_pool3d(v, kernel_size=2, stride=1)[0, 0] > 0
+    return voxel_mask_from_vertices(vertex_sigma.detach() > 0)
 
 
 def _kept_segments(vertex_sigma: Tensor, aabb: Tensor, rays: Rays, a: Tensor, b: Tensor):
@@ -201,9 +200,8 @@ class GridOpticalDepth(RayOpticalDepth):
         coef = torch.linalg.solve(vander, grid_sigma(vertex_sigma, aabb, x)[..., None])[..., 0]
         # Λ(a + u L) = base + L P(u) with P(u) = ∫_0^u σ(a + v L) dv = Σ_k coef_k u^(k+1)/(k+1)
         # and P'(u) = σ(a + u L); both by Horner.
-        c0, c1, c2, c3 = coef.unbind(-1)
-        p1, p2, p3, p4 = c0 * length, c1 * length / 2, c2 * length / 3, c3 * length / 4
-        s0, s1, s2, s3 = c0 * length, c1 * length, c2 * length, c3 * length
+        s0, s1, s2, s3 = (c * length for c in coef.unbind(-1))
+        p1, p2, p3, p4 = s0, s1 / 2, s2 / 3, s3 / 4
         target = tau - base
 
         def residual(u):

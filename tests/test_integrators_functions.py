@@ -123,6 +123,39 @@ def test_levels_to_tau_finite_for_opaque_rays():
     assert abs(tau[0, 1].item() - math.log(2.0)) < 1e-12
 
 
+@pytest.mark.parametrize("dtype", [torch.float32, F64])
+def test_levels_to_tau_where_exp_underflows(dtype):
+    # e^-Λ_f is 0 in this dtype: the level 1 is Λ_f itself, finite, with gradient 1 (a nerf
+    # with square density reached Λ_f = 121 and its training loss became NaN)
+    lam_far = torch.tensor([200.0 if dtype == torch.float32 else 800.0], dtype=dtype)
+    lam_far.requires_grad_(True)
+    frac = torch.tensor([[0.0, 0.5, 1.0]], dtype=dtype)
+    tau = levels_to_tau(frac, lam_far)
+    assert tau[0, 2].item() == lam_far.item()
+    assert abs(tau[0, 1].item() - math.log(2.0)) < 1e-6
+    (grad,) = torch.autograd.grad(tau.sum(), lam_far)
+    assert grad.item() == pytest.approx(1.0)  # only the level 1 depends on Λ_f here
+
+
+def test_opacity_inversion_gradient_finite_on_an_opaque_ray():
+    # the integrators end to end, float32: a wall scaled to optical depth 400 (e^-400 is 0)
+    from nvsbench.methods.integrators.opacity_inversion import OursTrapezoid, OursUnbiased
+
+    field = Volume1DField(profile="wall", dtype=torch.float32)
+    rays, near, far = field.canonical_rays(4)
+    lam = field.optical_depth_along(rays)(torch.stack([near, far], -1))
+    with torch.no_grad():
+        field.sigma.mul_(400.0 / float(lam[0, 1] - lam[0, 0]))
+    for integ in (OursTrapezoid(n_samples=8), OursUnbiased(n_samples=8)):
+        out = integ.render(
+            field, rays, near, far, train=True, generator=torch.Generator().manual_seed(0)
+        )
+        assert out.opacity.min().item() == 1.0
+        (grad,) = torch.autograd.grad(out.rgb.sum() + out.depth.sum(), field.sigma)
+        assert torch.isfinite(out.rgb).all() and torch.isfinite(out.depth).all()
+        assert torch.isfinite(grad).all() and grad.abs().max() > 0
+
+
 def test_y_estimators_on_polynomials():
     y = torch.linspace(0, 2, 5, dtype=F64)[None]
     v = torch.stack([y, 3 * y**2], -1)

@@ -178,9 +178,13 @@ def test_sparse_equals_dense_on_a_mostly_empty_grid():
     live = v > 0
     torch.testing.assert_close(gs[live], gd[live], rtol=1e-10, atol=1e-12)
     assert bool((gs[~nonzero_voxels_vertices(v)] == 0).all())
-    # inverse: Λ(t') = τ on both, and the same t' (the smallest one on flat stretches)
+    # inverse: Λ(t') = τ on both, and the same t' (the smallest one on flat stretches). Each
+    # inverts its own Λ(t): on a flat stretch τ equals a cumulative sum exactly, and the two
+    # sums (cubics integrated in closed form, or by Gauss–Legendre) differ by rounding, which
+    # would move a level on the plateau's edge from one end of the plateau to the other.
     tau = (lam - sparse(near[:, None])).detach()[:, 1:-1]
-    back_s, back_d = sparse.invert(tau, near, far), dense.invert(tau, near, far)
+    tau_d = (dense(t) - dense(near[:, None])).detach()[:, 1:-1]
+    back_s, back_d = sparse.invert(tau, near, far), dense.invert(tau_d, near, far)
     torch.testing.assert_close(back_s, back_d, rtol=0, atol=1e-9)
     torch.testing.assert_close(sparse(back_s) - sparse(near[:, None]), tau, rtol=0, atol=1e-9)
 
@@ -209,3 +213,32 @@ def test_sparse_gradcheck_on_a_zeroed_grid():
         return GridOpticalDepth(v, AABB, rays)(t)
 
     assert torch.autograd.gradcheck(lam, (base[live].clone().requires_grad_(),))
+
+
+def test_segment_cubics_are_the_trilinear_density_along_the_segment():
+    """Each kept segment's cubic equals σ = trilinear(v) at points along it (float64), its
+    closed-form σ answers the structure's density(t) (0 between kept segments), and σ is the
+    t-derivative of Λ there."""
+    from nvsbench.methods.fields.grid_optical_depth import GridOpticalDepth
+    from nvsbench.methods.numerics.voxel_crossing import grid_sigma
+
+    rays = random_rays(32, seed=23)
+    near, far, _ = ray_aabb(rays.origins, rays.directions, AABB)
+    v = zeroed_blocks(random_vertex_sigma((9, 9, 9), seed=6, floor=0.05))
+    g = GridOpticalDepth(v, AABB, rays)
+    rows, cols = (g.end > g.start).nonzero(as_tuple=True)
+    u = torch.tensor([0.0, 0.2, 0.5, 0.7, 1.0], dtype=torch.float64)
+    t = g.start[rows, cols][:, None] + u * (g.end - g.start)[rows, cols][:, None]
+    x = rays.origins[rows][:, None] + t[..., None] * rays.directions[rows][:, None]
+    cubic = (g.coef[rows, cols][:, None, :] * u[:, None] ** torch.arange(4)).sum(-1)
+    torch.testing.assert_close(cubic, grid_sigma(v, AABB, x), rtol=1e-12, atol=1e-12)
+    # density(t) at arbitrary t: the field's σ, including 0 in skipped (empty) voxels
+    ts = near[:, None] + (far - near)[:, None] * torch.linspace(0, 1, 41, dtype=torch.float64)
+    xs = rays.origins[:, None] + ts[..., None] * rays.directions[:, None]
+    ref = grid_sigma(v, AABB, xs)
+    torch.testing.assert_close(g.density(ts), ref, rtol=1e-10, atol=1e-12)
+    assert float((ref == 0).float().mean()) > 0.3 and float(ref.max()) > 0
+    tt = ts[:, 1:-1].clone().requires_grad_()
+    (dlam,) = torch.autograd.grad(g(tt).sum(), tt)
+    torch.testing.assert_close(dlam, g.density(tt.detach()), rtol=1e-10, atol=1e-12)
+    assert GridOpticalDepth(v, AABB, rays, sparse=False).density(ts) is None

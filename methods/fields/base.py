@@ -141,6 +141,13 @@ class RayOpticalDepth(ABC):
         ``[n_rays, n]``, non-decreasing in ``t`` and differentiable in the field's
         parameters."""
 
+    def density(self, t: Tensor) -> Tensor | None:
+        """σ(t) = ∂Λ/∂t ``[n_rays, n]`` along the rays (no gradient), when this structure holds
+        it in closed form; None (the default) when σ must come from the field itself. The
+        opacity-inversion integrators need σ at their samples for the implicit-function
+        gradient: a structure that answers here saves one density evaluation per sample."""
+        return None
+
     def invert(self, tau: Tensor, near: Tensor, far: Tensor) -> Tensor:
         """``t`` ``[n_rays, m]`` in ``[near, far]`` with Λ(t) - Λ(near) = τ (no gradient;
         the generalised inverse of :mod:`methods.numerics.bisection` on flat stretches).

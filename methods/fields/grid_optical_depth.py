@@ -1,21 +1,25 @@
 """Exact optical depth of a dense grid of non-negative vertex densities (docs/design.md §5).
 
 The density is ``σ(x) = trilinear(v)(x)`` inside the box (zero outside) with vertex values
-``v ≥ 0``, a cubic along a ray inside each voxel, integrated exactly by 2-point Gauss–Legendre
-per crossing segment (:mod:`methods.numerics.voxel_crossing`). Shared by every grid field that
+``v ≥ 0``, a cubic along a ray inside each voxel. Shared by every grid field that
 interpolates activated vertex values (ours_grid, Plenoxels, DVGO configured
 activate-then-interpolate), which gain the :class:`~methods.fields.base.ExactOpticalDepth`
 capability from :class:`ExactGridOpticalDepth`.
 
-    Λ(t) = ∫_0^t σ(o + s d) ds = cum_k + GL2([start_k, min(t, end_k)])
+    Λ(t) = ∫_0^t σ(o + s d) ds = cum_k + ∫_{start_k}^{min(t, end_k)} σ
 
-over the segments between consecutive grid-plane crossings, of which only those in a voxel
-with a non-zero corner are kept (sparse: empty space costs one midpoint test per crossing and
-nothing else; the dense reference keeps them all); ``k`` is the last kept segment starting at
-or before ``t`` (``searchsorted``) and ``cum_k`` the sum of the kept segments before it.
-Inversion (:meth:`GridOpticalDepth.invert`) finds the segment by ``searchsorted`` on the
-cumulative Λ, recovers the cubic from 4 interior samples and solves the quartic Λ(s) = τ by
-safeguarded Newton (bisection fallback), only on the kept segments.
+over the segments between consecutive grid-plane crossings (:mod:`methods.numerics.
+voxel_crossing`), of which only those in a voxel with a non-zero corner are kept (sparse:
+empty space costs one midpoint test per crossing and nothing else); ``k`` is the last kept
+segment starting at or before ``t`` (``searchsorted``) and ``cum_k`` the sum of the kept
+segments before it. Each kept segment's cubic is read once from its voxel's 8 corners
+(:func:`segment_cubics`): Λ inside it is its antiderivative, σ its value, and the inverse
+(:meth:`GridOpticalDepth.invert`: ``searchsorted`` on the cumulative Λ, then the quartic
+Λ(s) = τ by safeguarded Newton with a bisection fallback) reads no grid value at all.
+
+The dense reference (``sparse=False``, for tests) keeps every segment, integrates each by
+2-point Gauss–Legendre (exact for cubics) and recovers the inverse's cubic from 4 interior
+samples: a second, independent route to the same numbers.
 """
 
 from __future__ import annotations
@@ -66,8 +70,10 @@ def nonzero_voxels(vertex_sigma: Tensor) -> Tensor:
 
 def _kept_segments(vertex_sigma: Tensor, aabb: Tensor, rays: Rays, a: Tensor, b: Tensor):
     """Bool ``[n, m]``: segment ``[a, b]`` has non-zero length and its midpoint lies in the box,
-    in a voxel with a non-zero corner. Axis by axis on contiguous ``[n, m]`` tensors, in the
-    box's unit coordinates (the ray's, not the points', so one multiply-add per axis)."""
+    in a voxel with a non-zero corner; and that voxel's flat index ``[n, m]`` (row-major over
+    ``[Rx-1, Ry-1, Rz-1]``; meaningless where not kept). Axis by axis on contiguous ``[n, m]``
+    tensors, in the box's unit coordinates (the ray's, not the points', so one multiply-add
+    per axis)."""
     lo, ext = aabb[0], aabb[1] - aabb[0]
     o_u, d_u = (rays.origins - lo) / ext, rays.directions / ext
     mid = 0.5 * (a + b)
@@ -78,46 +84,121 @@ def _kept_segments(vertex_sigma: Tensor, aabb: Tensor, rays: Rays, a: Tensor, b:
         keep &= (u >= 0.0) & (u <= 1.0)
         # voxel index (u = 1 belongs to the last voxel; outside points are masked above)
         flat = flat * (r - 1) + (u * (r - 1)).floor_().clamp_(0, r - 2).long()
-    return keep & nonzero_voxels(vertex_sigma).reshape(-1)[flat]
+    return keep & nonzero_voxels(vertex_sigma).reshape(-1)[flat], flat
+
+
+def segment_cubics(
+    vertex_sigma: Tensor, aabb: Tensor, rays: Rays, ray: Tensor, voxel: Tensor, a: Tensor, b: Tensor
+) -> Tensor:
+    """σ on segments as cubics in their own fraction u ∈ [0, 1]: ``[k, 4]`` coefficients
+    (ascending powers) with σ(o + (a + u (b - a)) d) = Σ_p c_p u^p, differentiable in
+    ``vertex_sigma`` (linear in the 8 corner values of each segment's voxel).
+
+    Args:
+        ray: ``[k]`` the ray of each segment; voxel: ``[k]`` its voxel's flat index (row-major
+            over ``[Rx-1, Ry-1, Rz-1]``, the segment must lie in it); a, b: ``[k]`` its ends.
+
+    Trilinear interpolation is linear interpolation along x, then y, then z, and each voxel
+    coordinate is linear along the ray, ξ(u) = ξ_a + u (ξ_b - ξ_a): interpolating along x gives
+    4 linear polynomials in u, along y 2 quadratics, along z the cubic.
+    """
+    res = vertex_sigma.shape
+    lo, ext = aabb[0], aabb[1] - aabb[0]
+    o_u, d_u = (rays.origins[ray] - lo) / ext, rays.directions[ray] / ext
+    index, rest = [], voxel
+    for axis in (2, 1, 0):
+        index.append(rest % (res[axis] - 1))
+        rest = rest // (res[axis] - 1)
+    index = index[::-1]
+    corner = torch.zeros_like(voxel)
+    start, slope = [], []
+    for axis in range(3):
+        scale = res[axis] - 1
+        xi_a = (o_u[:, axis] + a * d_u[:, axis]) * scale - index[axis]
+        xi_b = (o_u[:, axis] + b * d_u[:, axis]) * scale - index[axis]
+        start.append(xi_a[:, None])
+        slope.append((xi_b - xi_a)[:, None])
+        corner = corner * res[axis] + index[axis]
+    ry, rz = res[1], res[2]
+    offsets = torch.tensor(
+        [dx * ry * rz + dy * rz + dz for dx in (0, 1) for dy in (0, 1) for dz in (0, 1)],
+        device=voxel.device,
+    )
+    v = vertex_sigma.reshape(-1)[corner[:, None] + offsets]  # [k, 8], (dx, dy, dz) row-major
+    # along x: e(u) = e0 + e1 u for the 4 (dy, dz) edges
+    diff = v[:, 4:] - v[:, :4]
+    e0, e1 = v[:, :4] + diff * start[0], diff * slope[0]
+    # along y: g = e(dy=0) + (e(dy=1) - e(dy=0)) (η_a + η' u), a quadratic for dz = 0, 1
+    a0, a1, d0, d1 = e0[:, :2], e1[:, :2], e0[:, 2:] - e0[:, :2], e1[:, 2:] - e1[:, :2]
+    ya, ys = start[1], slope[1]
+    g0, g1, g2 = a0 + d0 * ya, a1 + d0 * ys + d1 * ya, d1 * ys
+    # along z: σ = g(dz=0) + (g(dz=1) - g(dz=0)) (ζ_a + ζ' u), the cubic
+    za, zs = start[2][:, 0], slope[2][:, 0]
+    h0, h1, h2 = g0[:, 1] - g0[:, 0], g1[:, 1] - g1[:, 0], g2[:, 1] - g2[:, 0]
+    return torch.stack(
+        [
+            g0[:, 0] + h0 * za,
+            g1[:, 0] + h0 * zs + h1 * za,
+            g2[:, 0] + h1 * zs + h2 * za,
+            h2 * zs,
+        ],
+        -1,
+    )
 
 
 def _segments(vertex_sigma: Tensor, aabb: Tensor, rays: Rays, sparse: bool = True):
     """The crossing segments a ray's Λ is summed over: ``start``, ``end`` ``[n, m]`` (each
     non-decreasing) and Λ at the segment starts' cumulative ``cum`` ``[n, m + 1]``
-    (``cum[:, 0] = 0``, ``cum[:, j + 1] = cum[:, j] + ∫_{start_j}^{end_j} σ``).
+    (``cum[:, 0] = 0``, ``cum[:, j + 1] = cum[:, j] + ∫_{start_j}^{end_j} σ``), and, sparse
+    only, each segment's cubic σ ``coef`` ``[n, m, 4]`` (:func:`segment_cubics`; None dense).
 
     Dense (``sparse=False``, the reference): every segment between consecutive grid-plane
-    crossings, ``m = Rx + Ry + Rz``. Sparse: only segments of non-zero length whose voxel has a
-    non-zero corner (:func:`nonzero_voxels`; a segment lies in one voxel, its midpoint decides),
-    packed to the front of each row after a zero-length segment at the origin (so Λ on the
-    empty stretch before the first one reads 0 and the inverse keeps the smallest ``t``), and
-    padded with zero-length segments at the ray's last crossing; ``m`` is 1 + the largest
-    count over the rays. Between two packed segments σ ≡ 0, so Λ stays at ``cum`` there; the
-    two give the same Λ (the same non-zero terms summed in the same order).
+    crossings, ``m = Rx + Ry + Rz``, integrated by 2-point Gauss–Legendre. Sparse: only
+    segments of non-zero length whose voxel has a non-zero corner (:func:`nonzero_voxels`; a
+    segment lies in one voxel, its midpoint decides), packed to the front of each row after a
+    zero-length segment at the origin (so Λ on the empty stretch before the first one reads 0
+    and the inverse keeps the smallest ``t``), and padded with zero-length segments at the
+    ray's last crossing; ``m`` is 1 + the largest count over the rays. Each kept segment
+    carries its cubic (8 corner values read once), which its integral, Λ inside it, σ and the
+    inverse all use. Between two packed segments σ ≡ 0, so Λ stays at ``cum`` there; the two
+    give the same Λ to rounding (the same non-zero terms, each integrated exactly, summed in
+    the same order).
     """
     s = voxel_crossings(rays, aabb, vertex_sigma.shape)
     a, b = s[:, :-1], s[:, 1:]
     o, d = rays.origins[:, None, :], rays.directions[:, None, :]
-    if sparse:
-        keep = _kept_segments(vertex_sigma, aabb, rays, a, b)
-        n = s.shape[0]
-        m = int(keep.sum(dim=1).max()) + 1 if n else 1
-        rows, cols = keep.nonzero(as_tuple=True)
-        pos = (torch.cumsum(keep, dim=1) - 1 + 1)[rows, cols]  # after the origin segment
-        last = s[:, -1:].expand(n, m)
-        start, end = last.clone(), last.clone()
-        start[:, 0], end[:, 0] = 0.0, 0.0
-        start[rows, pos], end[rows, pos] = a[rows, cols], b[rows, cols]
-        valid = torch.zeros(n, m, dtype=torch.bool, device=s.device)
-        valid[rows, pos] = True
-        a, b, skip = start, end, ~valid
-    else:
+    if not sparse:
         a, b = a.contiguous(), b.contiguous()
         mid = o + (0.5 * (a + b))[..., None] * d
         skip = (b <= a) | ~inside_unit_box((mid - aabb[0]) / (aabb[1] - aabb[0]))
-    seg = gl2_integral(vertex_sigma, aabb, o, d, a, b, skip)
-    cum = torch.cat([seg.new_zeros(seg.shape[0], 1), torch.cumsum(seg, dim=1)], dim=1)
-    return a, b, cum
+        seg = gl2_integral(vertex_sigma, aabb, o, d, a, b, skip)
+        cum = torch.cat([seg.new_zeros(seg.shape[0], 1), torch.cumsum(seg, dim=1)], dim=1)
+        return a, b, cum, None
+    keep, voxel = _kept_segments(vertex_sigma, aabb, rays, a, b)
+    n = s.shape[0]
+    m = int(keep.sum(dim=1).max()) + 1 if n else 1
+    rows, cols = keep.nonzero(as_tuple=True)
+    pos = torch.cumsum(keep, dim=1)[rows, cols]  # after the origin segment
+    last = s[:, -1:].expand(n, m)
+    start, end = last.clone(), last.clone()
+    start[:, 0], end[:, 0] = 0.0, 0.0
+    a_k, b_k = a[rows, cols], b[rows, cols]
+    start[rows, pos], end[rows, pos] = a_k, b_k
+    coef_k = segment_cubics(vertex_sigma, aabb, rays, rows, voxel[rows, cols], a_k, b_k)
+    # ∫ σ over the segment = (b - a) ∫_0^1 Σ c_p u^p du, by the very expression Λ inside a
+    # segment uses (at u = 1), so that Λ at a segment's end equals the next cumulative sum
+    # bit for bit (the inverse finds the flat stretch after it by comparing the two)
+    seg_k = (b_k - a_k) * _cubic_antiderivative(coef_k.unbind(-1), torch.ones_like(a_k))
+    seg = seg_k.new_zeros(n, m).index_put((rows, pos), seg_k)
+    coef = coef_k.new_zeros(n, m, 4).index_put((rows, pos), coef_k)
+    cum = torch.cat([seg.new_zeros(n, 1), torch.cumsum(seg, dim=1)], dim=1)
+    return start, end, cum, coef
+
+
+def _cubic_antiderivative(c, u: Tensor) -> Tensor:
+    """∫_0^u Σ_p c_p v^p dv by Horner, ``c`` = (c0, c1, c2, c3)."""
+    c0, c1, c2, c3 = c
+    return u * (c0 + u * (c1 / 2 + u * (c2 / 3 + u * (c3 / 4))))
 
 
 class GridOpticalDepth(RayOpticalDepth):
@@ -143,7 +224,7 @@ class GridOpticalDepth(RayOpticalDepth):
         _check_vertex_sigma(vertex_sigma)
         super().__init__(rays)
         self.vertex_sigma, self.aabb = vertex_sigma, aabb.to(vertex_sigma)
-        self.start, self.end, self.cum = _segments(vertex_sigma, self.aabb, rays, sparse)
+        self.start, self.end, self.cum, self.coef = _segments(vertex_sigma, self.aabb, rays, sparse)
 
     @property
     def segments(self) -> int:
@@ -154,17 +235,46 @@ class GridOpticalDepth(RayOpticalDepth):
         """Λ(t) = ∫_0^t σ from each ray's origin, ``t`` ``[n_rays, n]`` ≥ 0 (negatives clamped
         to 0) → ``[n_rays, n]``, non-decreasing in ``t``."""
         _check_rays_t(self.rays, t)
-        return self._at(self.vertex_sigma, self.start, self.end, self.cum, t.clamp_min(0.0))
+        return self._at(
+            self.vertex_sigma, self.start, self.end, self.cum, self.coef, t.clamp_min(0.0)
+        )
 
-    def _at(self, vertex_sigma, start, end, cum, t):
+    def _at(self, vertex_sigma, start, end, cum, coef, t):
         # The last segment starting at or before t (segment 0 starts at the origin); past its
         # end σ ≡ 0 up to the next one, so the partial integral stops at the end.
         k = torch.searchsorted(start, t.detach().contiguous(), right=True) - 1
         k = k.clamp(0, start.shape[1] - 1)
         a_k = torch.gather(start, 1, k)
-        b_k = torch.minimum(torch.gather(end, 1, k), t)
-        o, d = self.rays.origins[:, None, :], self.rays.directions[:, None, :]
-        return torch.gather(cum, 1, k) + gl2_integral(vertex_sigma, self.aabb, o, d, a_k, b_k)
+        e_k = torch.gather(end, 1, k)
+        b_k = torch.minimum(e_k, t)
+        if coef is None:  # dense reference: Gauss–Legendre on [a_k, min(t, end_k)]
+            o, d = self.rays.origins[:, None, :], self.rays.directions[:, None, :]
+            return torch.gather(cum, 1, k) + gl2_integral(vertex_sigma, self.aabb, o, d, a_k, b_k)
+        # Λ = cum_k + L ∫_0^u σ = cum_k + L (c0 u + c1 u²/2 + c2 u³/3 + c3 u⁴/4), u = (b - a)/L
+        length = e_k - a_k
+        u = (b_k - a_k) / torch.where(length > 0, length, torch.ones_like(length))
+        c = torch.gather(coef, 1, k[..., None].expand(*k.shape, 4)).unbind(-1)
+        return torch.gather(cum, 1, k) + length * _cubic_antiderivative(c, u)
+
+    @torch.no_grad()
+    def density(self, t: Tensor) -> Tensor | None:
+        """σ(t) ``[n_rays, n]`` from the kept segments' cubics (0 between them); None for the
+        dense reference (its σ comes from the field)."""
+        _check_rays_t(self.rays, t)
+        if self.coef is None:
+            return None
+        start, end = self.start.detach(), self.end.detach()
+        t = t.detach()
+        k = torch.searchsorted(start, t.contiguous(), right=True) - 1
+        k = k.clamp(0, start.shape[1] - 1)
+        a_k, e_k = torch.gather(start, 1, k), torch.gather(end, 1, k)
+        length = e_k - a_k
+        u = (t - a_k) / torch.where(length > 0, length, torch.ones_like(length))
+        c0, c1, c2, c3 = torch.gather(
+            self.coef.detach(), 1, k[..., None].expand(*k.shape, 4)
+        ).unbind(-1)
+        sigma = c0 + u * (c1 + u * (c2 + u * c3))
+        return torch.where((t >= a_k) & (t <= e_k) & (length > 0), sigma, torch.zeros_like(sigma))
 
     @torch.no_grad()
     def invert(self, tau: Tensor, near: Tensor, far: Tensor) -> Tensor:
@@ -182,8 +292,9 @@ class GridOpticalDepth(RayOpticalDepth):
         _check_rays_t(self.rays, tau, "tau")
         vertex_sigma, aabb, rays = self.vertex_sigma.detach(), self.aabb, self.rays
         start, end, cum = self.start.detach(), self.end.detach(), self.cum.detach()
+        coef = None if self.coef is None else self.coef.detach()
         near_t = near.to(start.dtype)[:, None].clamp_min(0.0)
-        tau = tau + self._at(vertex_sigma, start, end, cum, near_t)  # from the origin on
+        tau = tau + self._at(vertex_sigma, start, end, cum, coef, near_t)  # from the origin on
         # Segment j covers [start_j, end_j]; take the first with cum[j + 1] >= tau (the packed
         # segments are known to lie in the box: nothing is re-tested here).
         j = torch.searchsorted(cum[:, 1:].contiguous(), tau.contiguous(), right=False)
@@ -192,12 +303,15 @@ class GridOpticalDepth(RayOpticalDepth):
         base = torch.gather(cum, 1, j)
         length = b - a
         dtype, device = start.dtype, start.device
-        # The cubic σ(a + u L), u in [0, 1], from 4 interior samples (Lagrange → monomials).
-        nodes = torch.tensor(CUBIC_NODES, dtype=dtype, device=device)
-        vander = nodes[:, None] ** torch.arange(4, dtype=dtype, device=device)
-        o, d = rays.origins[:, None, None, :], rays.directions[:, None, None, :]
-        x = o + (a[..., None] + nodes * length[..., None])[..., None] * d
-        coef = torch.linalg.solve(vander, grid_sigma(vertex_sigma, aabb, x)[..., None])[..., 0]
+        if coef is not None:  # sparse: the segment's cubic σ(a + u L), u in [0, 1]
+            coef = torch.gather(coef, 1, j[..., None].expand(*j.shape, 4))
+        else:  # dense reference: the cubic from 4 interior samples (Lagrange → monomials)
+            nodes = torch.tensor(CUBIC_NODES, dtype=dtype, device=device)
+            vander = nodes[:, None] ** torch.arange(4, dtype=dtype, device=device)
+            o, d = rays.origins[:, None, None, :], rays.directions[:, None, None, :]
+            x = o + (a[..., None] + nodes * length[..., None])[..., None] * d
+            coef = torch.linalg.solve(vander, grid_sigma(vertex_sigma, aabb, x)[..., None])
+            coef = coef[..., 0]
         # Λ(a + u L) = base + L P(u) with P(u) = ∫_0^u σ(a + v L) dv = Σ_k coef_k u^(k+1)/(k+1)
         # and P'(u) = σ(a + u L); both by Horner.
         s0, s1, s2, s3 = (c * length for c in coef.unbind(-1))

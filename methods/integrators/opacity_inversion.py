@@ -11,8 +11,9 @@ Where O comes from (:class:`OpacitySource`, chosen once per render):
   * :class:`ExactOpacity`: the field's exact optical depth, when it implements
     :class:`~methods.fields.base.ExactOpticalDepth` (``optical_depth_along(rays)`` builds Λ
     along the rays once; it serves the ends, the inversion and the samples); the IFT needs
-    σ(t) at the samples, which costs one density evaluation per sample, and only when
-    gradients are on;
+    σ(t) at the samples, only when gradients are on: from that structure where it holds σ
+    (:meth:`~methods.fields.base.RayOpticalDepth.density`; the grids), else one density
+    evaluation per sample;
   * :class:`SplineOpacity` otherwise: a piecewise-linear density spline through
     ``n_density`` density-only samples at knots on [near, far] (exact Λ of the spline,
     closed-form inversion, :mod:`methods.numerics.spline`). The end knots sit at near and
@@ -189,8 +190,9 @@ class OpacitySource:
 class ExactOpacity(OpacitySource):
     """O from the field's exact optical depth (``field`` implements
     :class:`~methods.fields.base.ExactOpticalDepth`), built once along the rays; inverted by
-    the field's inverse. The IFT needs σ at the samples: one density evaluation per sample,
-    only when gradients are on."""
+    the field's inverse. The IFT needs σ at the samples, only when gradients are on: the
+    structure's own σ where it has one (the grids' cubics), else one density evaluation per
+    sample."""
 
     exact = True
 
@@ -212,6 +214,9 @@ class ExactOpacity(OpacitySource):
 
     def sigma(self, t: Tensor) -> Tensor:
         with torch.no_grad():
+            sigma = self.along.density(t)  # the structure's own σ, where it holds one
+            if sigma is not None:
+                return sigma
             s = query_field(self.field, self.rays, t, color=False)
             self.density_evals += s.density_evals
             return s.sigma

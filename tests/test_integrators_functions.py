@@ -123,12 +123,14 @@ def test_levels_to_tau_finite_for_opaque_rays():
     assert abs(tau[0, 1].item() - math.log(2.0)) < 1e-12
 
 
-@pytest.mark.parametrize("dtype", [torch.float32, F64])
-def test_levels_to_tau_where_exp_underflows(dtype):
-    # e^-Λ_f is 0 in this dtype: the level 1 is Λ_f itself, finite, with gradient 1 (a nerf
-    # with square density reached Λ_f = 121 and its training loss became NaN)
-    lam_far = torch.tensor([200.0 if dtype == torch.float32 else 800.0], dtype=dtype)
-    lam_far.requires_grad_(True)
+@pytest.mark.parametrize(
+    "dtype, lam", [(torch.float32, 97.9), (torch.float32, 200.0), (F64, 720.0), (F64, 800.0)]
+)
+def test_levels_to_tau_where_exp_underflows(dtype, lam):
+    # e^-Λ_f is subnormal (97.9, 720) or 0 in this dtype: the level 1 is Λ_f itself, finite,
+    # with gradient 1 (a nerf with square density reached Λ_f = 121, and later 97.9, and its
+    # training loss became NaN)
+    lam_far = torch.tensor([lam], dtype=dtype, requires_grad=True)
     frac = torch.tensor([[0.0, 0.5, 1.0]], dtype=dtype)
     tau = levels_to_tau(frac, lam_far)
     assert tau[0, 2].item() == lam_far.item()

@@ -30,11 +30,11 @@ def levels_to_tau(frac: Tensor, lam_far: Tensor) -> Tensor:
         lam_far: ``[n_rays]`` optical depth of the whole ray (near to far).
 
     τ = -log(1 - frac·(1 - e^{-Λ_f})) = -log((1 - frac) + frac·e^{-Λ_f}): finite even where
-    1 - e^{-Λ_f} rounds to 1. Where the log's argument underflows to 0 (frac = 1 on a ray with
-    e^{-Λ_f} below the smallest float: Λ_f > ~103 in float32, reached by a field with one
-    very dense stretch), τ is Λ_f, its exact value there; -log(0) = inf would make the
-    implicit-function gradient inf - inf = NaN. Differentiable in ``lam_far`` (gradient 1
-    there).
+    1 - e^{-Λ_f} rounds to 1. Where the log's argument underflows (below the smallest normal
+    float: frac = 1 on a ray with Λ_f > ~87 in float32, reached by a field with one very dense
+    stretch), τ is Λ_f, its exact value there: -log(0) = inf would make the implicit-function
+    gradient inf - inf = NaN, and the log's backward 1/arg overflows to inf for a subnormal
+    argument. Differentiable in ``lam_far`` (gradient 1 there).
     """
     if frac.ndim != 2 or lam_far.shape != frac.shape[:1]:
         raise ValueError(
@@ -42,11 +42,12 @@ def levels_to_tau(frac: Tensor, lam_far: Tensor) -> Tensor:
             f"{tuple(lam_far.shape)}"
         )
     arg = (1.0 - frac) + frac * torch.exp(-lam_far)[:, None]
-    underflow = arg <= 0.0
+    underflow = arg < torch.finfo(arg.dtype).tiny
     if not bool(underflow.any()):
         return -torch.log(arg)
-    # 1 - frac >= machine epsilon / 2 whenever frac < 1, so arg == 0 only at frac == 1, where
-    # τ = Λ_f. The log gets 1 there, so that neither branch's backward sees 1/0.
+    # 1 - frac >= machine epsilon / 2 whenever frac < 1, so arg is this small only at
+    # frac == 1, where τ = Λ_f. The log gets 1 there, so that neither branch's backward sees
+    # 1/arg.
     tau = -torch.log(torch.where(underflow, torch.ones_like(arg), arg))
     return torch.where(underflow, lam_far[:, None].expand_as(tau), tau)
 

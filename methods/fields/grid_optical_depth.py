@@ -439,5 +439,6 @@ __all__ = [
     "grid_optical_depth",
     "invert_grid_optical_depth",
     "nonzero_voxels",
+    "segment_cubics",
     "simpson_optical_depth",
 ]

@@ -195,6 +195,23 @@ def _segments(vertex_sigma: Tensor, aabb: Tensor, rays: Rays, sparse: bool = Tru
     return start, end, cum, coef
 
 
+def _segment_of(start: Tensor, end: Tensor, t: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+    """Index ``k`` of the last segment starting at or before ``t``, and its start and end."""
+    k = torch.searchsorted(start, t.detach().contiguous(), right=True) - 1
+    k = k.clamp(0, start.shape[1] - 1)
+    return k, torch.gather(start, 1, k), torch.gather(end, 1, k)
+
+
+def _cubic(coef: Tensor, k: Tensor) -> tuple[Tensor, ...]:
+    """The cubics ``coef`` ``[n, m, 4]`` of segments ``k`` ``[n, q]`` → (c0, c1, c2, c3)."""
+    return torch.gather(coef, 1, k[..., None].expand(*k.shape, 4)).unbind(-1)
+
+
+def _fraction(offset: Tensor, length: Tensor) -> Tensor:
+    """``offset / length``, 0 on zero-length segments (where ``offset`` is 0 too)."""
+    return offset / torch.where(length > 0, length, torch.ones_like(length))
+
+
 def _cubic_antiderivative(c, u: Tensor) -> Tensor:
     """∫_0^u Σ_p c_p v^p dv by Horner, ``c`` = (c0, c1, c2, c3)."""
     c0, c1, c2, c3 = c
@@ -242,19 +259,15 @@ class GridOpticalDepth(RayOpticalDepth):
     def _at(self, vertex_sigma, start, end, cum, coef, t):
         # The last segment starting at or before t (segment 0 starts at the origin); past its
         # end σ ≡ 0 up to the next one, so the partial integral stops at the end.
-        k = torch.searchsorted(start, t.detach().contiguous(), right=True) - 1
-        k = k.clamp(0, start.shape[1] - 1)
-        a_k = torch.gather(start, 1, k)
-        e_k = torch.gather(end, 1, k)
+        k, a_k, e_k = _segment_of(start, end, t)
         b_k = torch.minimum(e_k, t)
         if coef is None:  # dense reference: Gauss–Legendre on [a_k, min(t, end_k)]
             o, d = self.rays.origins[:, None, :], self.rays.directions[:, None, :]
             return torch.gather(cum, 1, k) + gl2_integral(vertex_sigma, self.aabb, o, d, a_k, b_k)
         # Λ = cum_k + L ∫_0^u σ = cum_k + L (c0 u + c1 u²/2 + c2 u³/3 + c3 u⁴/4), u = (b - a)/L
         length = e_k - a_k
-        u = (b_k - a_k) / torch.where(length > 0, length, torch.ones_like(length))
-        c = torch.gather(coef, 1, k[..., None].expand(*k.shape, 4)).unbind(-1)
-        return torch.gather(cum, 1, k) + length * _cubic_antiderivative(c, u)
+        u = _fraction(b_k - a_k, length)
+        return torch.gather(cum, 1, k) + length * _cubic_antiderivative(_cubic(coef, k), u)
 
     @torch.no_grad()
     def density(self, t: Tensor) -> Tensor | None:
@@ -263,16 +276,11 @@ class GridOpticalDepth(RayOpticalDepth):
         _check_rays_t(self.rays, t)
         if self.coef is None:
             return None
-        start, end = self.start.detach(), self.end.detach()
         t = t.detach()
-        k = torch.searchsorted(start, t.contiguous(), right=True) - 1
-        k = k.clamp(0, start.shape[1] - 1)
-        a_k, e_k = torch.gather(start, 1, k), torch.gather(end, 1, k)
+        k, a_k, e_k = _segment_of(self.start.detach(), self.end.detach(), t)
         length = e_k - a_k
-        u = (t - a_k) / torch.where(length > 0, length, torch.ones_like(length))
-        c0, c1, c2, c3 = torch.gather(
-            self.coef.detach(), 1, k[..., None].expand(*k.shape, 4)
-        ).unbind(-1)
+        u = _fraction(t - a_k, length)
+        c0, c1, c2, c3 = _cubic(self.coef.detach(), k)
         sigma = c0 + u * (c1 + u * (c2 + u * c3))
         return torch.where((t >= a_k) & (t <= e_k) & (length > 0), sigma, torch.zeros_like(sigma))
 
@@ -304,17 +312,17 @@ class GridOpticalDepth(RayOpticalDepth):
         length = b - a
         dtype, device = start.dtype, start.device
         if coef is not None:  # sparse: the segment's cubic σ(a + u L), u in [0, 1]
-            coef = torch.gather(coef, 1, j[..., None].expand(*j.shape, 4))
+            c = _cubic(coef, j)
         else:  # dense reference: the cubic from 4 interior samples (Lagrange → monomials)
             nodes = torch.tensor(CUBIC_NODES, dtype=dtype, device=device)
             vander = nodes[:, None] ** torch.arange(4, dtype=dtype, device=device)
             o, d = rays.origins[:, None, None, :], rays.directions[:, None, None, :]
             x = o + (a[..., None] + nodes * length[..., None])[..., None] * d
-            coef = torch.linalg.solve(vander, grid_sigma(vertex_sigma, aabb, x)[..., None])
-            coef = coef[..., 0]
-        # Λ(a + u L) = base + L P(u) with P(u) = ∫_0^u σ(a + v L) dv = Σ_k coef_k u^(k+1)/(k+1)
+            sol = torch.linalg.solve(vander, grid_sigma(vertex_sigma, aabb, x)[..., None])
+            c = sol[..., 0].unbind(-1)
+        # Λ(a + u L) = base + L P(u) with P(u) = ∫_0^u σ(a + v L) dv = Σ_k c_k u^(k+1)/(k+1)
         # and P'(u) = σ(a + u L); both by Horner.
-        s0, s1, s2, s3 = (c * length for c in coef.unbind(-1))
+        s0, s1, s2, s3 = (ci * length for ci in c)
         p1, p2, p3, p4 = s0, s1 / 2, s2 / 3, s3 / 4
         target = tau - base
 

@@ -127,6 +127,20 @@ def test_masks_and_lookup():
     assert lookup_voxels(vox, u).tolist() == [True, False, False, True]
 
 
+def test_voxel_mask_is_any_of_the_8_corners():
+    """Against the definition on a random mask with an odd shape: voxel (i, j, k) is on when
+    any vertex (i + dx, j + dy, k + dz), dx, dy, dz in {0, 1}, is."""
+    g = torch.Generator().manual_seed(0)
+    vm = torch.rand(5, 4, 6, generator=g) < 0.08
+    ref = torch.zeros(4, 3, 5, dtype=torch.bool)
+    for dx in (0, 1):
+        for dy in (0, 1):
+            for dz in (0, 1):
+                ref |= vm[dx : dx + 4, dy : dy + 3, dz : dz + 5]
+    assert 0 < int(ref.sum()) < ref.numel()
+    assert torch.equal(voxel_mask_from_vertices(vm), ref)
+
+
 def test_total_variation_hand_computed():
     grid = torch.zeros(1, 2, 2, 2)
     grid[0, 1, 0, 0] = 2.0  # only the x-difference at the single voxel's lower corner: 4

@@ -189,6 +189,105 @@ def test_sparse_equals_dense_on_a_mostly_empty_grid():
     torch.testing.assert_close(sparse(back_s) - sparse(near[:, None]), tau, rtol=0, atol=1e-9)
 
 
+def dense_list_segments(v, aabb, rays):
+    """Reference for the sparse build: every ray's sorted list of all plane crossings
+    (:func:`voxel_crossings`), the midpoint test on every segment between consecutive ones,
+    and the kept segments in order, as plain Python lists per ray."""
+    from nvsbench.methods.fields.grid_optical_depth import nonzero_voxels
+
+    s = voxel_crossings(rays, aabb, v.shape)
+    occupied = nonzero_voxels(v)
+    lo, ext = aabb[0], aabb[1] - aabb[0]
+    out = []
+    for i in range(s.shape[0]):
+        o_u, d_u = (rays.origins[i] - lo) / ext, rays.directions[i] / ext
+        kept = []
+        for a, b in zip(s[i, :-1].tolist(), s[i, 1:].tolist(), strict=True):
+            mid = torch.tensor(0.5 * (a + b), dtype=s.dtype)
+            u = torch.addcmul(o_u, mid, d_u)
+            if not b > a or not bool(((u >= 0) & (u <= 1)).all()):
+                continue
+            r = torch.tensor(v.shape)
+            idx = (u * (r - 1)).floor().clamp(min=torch.zeros(3), max=r - 2).long()
+            if occupied[tuple(idx.tolist())]:
+                kept.append((a, b))
+        out.append(kept)
+    return out
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_sparse_build_keeps_the_dense_lists_segments(dtype):
+    """The sparse build selects a ray's crossings near the box, sorts them within the ray (by
+    one radix sort of (ray, bits of t) keys in float32) and keeps the segments a midpoint test
+    passes. It must keep exactly the segments of the full sorted list, with the same ends, in
+    the same order: rays through the box, rays from inside it, axis-parallel rays, rays along
+    a grid plane, rays that miss it, on a grid with empty blocks."""
+    from nvsbench.methods.fields.grid_optical_depth import GridOpticalDepth
+
+    aabb = AABB.to(dtype)
+    r = random_rays(40, seed=31)
+    o = torch.cat(
+        [
+            r.origins,
+            torch.tensor(
+                [
+                    [-3.0, 0.1, 0.2],
+                    [0.05, -0.1, 0.3],
+                    [0.2, 0.3, -0.4],
+                    [-3.0, -0.8, 0.0],
+                    [-3.0, 5.0, 0.0],
+                ],
+                dtype=torch.float64,
+            ),
+        ]
+    )
+    d = torch.cat(
+        [
+            r.directions,
+            torch.tensor(
+                [
+                    [1.0, 0.0, 0.0],
+                    [0.0, 0.6, 0.8],
+                    [-0.48, 0.6, 0.64],
+                    [1.0, 0.0, 0.0],
+                    [1.0, 0.0, 0.0],
+                ],
+                dtype=torch.float64,
+            ),
+        ]
+    )
+    rays = Rays(o.to(dtype), d.to(dtype))
+    v = zeroed_blocks(random_vertex_sigma((9, 9, 9), seed=3, floor=0.05)).to(dtype)
+    ref = dense_list_segments(v, aabb, rays)
+    built = GridOpticalDepth(v, aabb, rays)
+    assert sum(map(len, ref)) > 100 and min(map(len, ref)) == 0  # kept ones, and empty rays
+    for i, kept in enumerate(ref):
+        starts, ends = built.start[i, 1 : 1 + len(kept)], built.end[i, 1 : 1 + len(kept)]
+        assert starts.tolist() == [a for a, _ in kept] and ends.tolist() == [b for _, b in kept]
+        # padding after them: zero-length segments at the ray's last crossing
+        pad = built.start[i, 1 + len(kept) :]
+        assert bool((pad == built.end[i, 1 + len(kept) :]).all())
+    assert built.segments == 1 + max(map(len, ref))
+
+
+def test_radix_sort_within_rays_matches_a_stable_sort():
+    """float32 t sorted within each ray by int64 (ray, bits) keys, -0.0 included, equals the
+    comparison sort used for other dtypes."""
+    from nvsbench.methods.fields.grid_optical_depth import _sort_within_rays
+
+    g = torch.Generator().manual_seed(1)
+    ray = torch.sort(torch.randint(0, 50, (2000,), generator=g)).values
+    t = torch.rand(2000, generator=g) * 7.0
+    t[::97] = 0.0
+    t[5::101] = -0.0
+    t[7::13] = t[8::13][: t[7::13].shape[0]]  # ties
+    fast = _sort_within_rays(t, ray)
+    order = torch.argsort(t.double(), stable=True)
+    slow = t[order][torch.argsort(ray[order], stable=True)]
+    assert torch.equal(fast, slow)
+    assert bool((fast[1:][ray[1:] == ray[:-1]] >= fast[:-1][ray[1:] == ray[:-1]]).all())
+
+
 def nonzero_voxels_vertices(v):
     """Vertices that are a corner of some voxel with a non-zero corner."""
     from nvsbench.methods.encodings.vertex_mask import vertex_mask_from_voxels

@@ -24,8 +24,10 @@ def voxel_mask_from_vertices(vertex_mask: Tensor) -> Tensor:
     any of its 8 corners is (so a voxel whose corners are all off interpolates to exactly 0)."""
     if vertex_mask.dim() != 3:
         raise ValueError(f"vertex_mask must be [Rx, Ry, Rz], got {tuple(vertex_mask.shape)}")
-    v = vertex_mask.to(torch.float32)[None, None]
-    return F.max_pool3d(v, kernel_size=2, stride=1)[0, 0] > 0
+    v = vertex_mask.bool()
+    v = v[:-1] | v[1:]  # any over the 2 × 2 × 2 corners, one axis at a time
+    v = v[:, :-1] | v[:, 1:]
+    return v[:, :, :-1] | v[:, :, 1:]
 
 
 def vertex_mask_from_voxels(voxel_mask: Tensor) -> Tensor:

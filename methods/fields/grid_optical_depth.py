@@ -10,8 +10,9 @@ capability from :class:`ExactGridOpticalDepth`.
 
 over the segments between consecutive grid-plane crossings (:mod:`methods.numerics.
 voxel_crossing`), of which only those in a voxel with a non-zero corner are kept (sparse:
-empty space costs one midpoint test per crossing and nothing else); ``k`` is the last kept
-segment starting at or before ``t`` (``searchsorted``) and ``cum_k`` the sum of the kept
+only the crossings inside the box are sorted, flat, by one radix sort over all rays, and
+empty space costs one midpoint test per segment there and nothing else); ``k`` is the last
+kept segment starting at or before ``t`` (``searchsorted``) and ``cum_k`` the sum of the kept
 segments before it. Each kept segment's cubic is read once from its voxel's 8 corners
 (:func:`segment_cubics`): Λ inside it is its antiderivative, σ its value, and the inverse
 (:meth:`GridOpticalDepth.invert`: ``searchsorted`` on the cumulative Λ, then the quartic
@@ -32,7 +33,12 @@ from torch import Tensor
 from nvsbench.methods.encodings.vertex_mask import voxel_mask_from_vertices
 from nvsbench.methods.fields.base import RayOpticalDepth
 from nvsbench.methods.numerics.interpolation import inside_unit_box, trilinear
-from nvsbench.methods.numerics.voxel_crossing import gl2_integral, grid_sigma, voxel_crossings
+from nvsbench.methods.numerics.voxel_crossing import (
+    axis_crossings,
+    gl2_integral,
+    grid_sigma,
+    voxel_crossings,
+)
 from nvsbench.methods.rays import Rays
 
 # Interior sample positions (fractions of a segment) used to recover the cubic σ on it; interior
@@ -45,6 +51,10 @@ CUBIC_NODES = (0.125, 0.375, 0.625, 0.875)
 INVERT_TOL = 1e-12
 INVERT_ULPS = 8.0
 INVERT_MAX_ITERS = 60
+
+# Crossings within this margin (relative to 1 + the box exit's t) of a ray's stretch inside the
+# box are candidates for kept segments too, so that rounding at a box face never drops one.
+BOX_MARGIN = 1e-4
 
 
 def _check_rays_t(rays: Rays, t: Tensor, name: str = "t") -> None:
@@ -68,23 +78,68 @@ def nonzero_voxels(vertex_sigma: Tensor) -> Tensor:
     return voxel_mask_from_vertices(vertex_sigma.detach() > 0)
 
 
-def _kept_segments(vertex_sigma: Tensor, aabb: Tensor, rays: Rays, a: Tensor, b: Tensor):
-    """Bool ``[n, m]``: segment ``[a, b]`` has non-zero length and its midpoint lies in the box,
-    in a voxel with a non-zero corner; and that voxel's flat index ``[n, m]`` (row-major over
-    ``[Rx-1, Ry-1, Rz-1]``; meaningless where not kept). Axis by axis on contiguous ``[n, m]``
-    tensors, in the box's unit coordinates (the ray's, not the points', so one multiply-add
-    per axis)."""
+def _box_candidates(rays: Rays, aabb: Tensor, resolution) -> tuple[Tensor, Tensor, Tensor]:
+    """The grid-plane crossings a kept segment can start or end at, flat: every crossing
+    (:func:`~methods.numerics.voxel_crossing.axis_crossings`, the very values the dense
+    reference sorts) within ``BOX_MARGIN`` (relative) of the ray's stretch inside the box,
+    sorted by ray, then along it.
+
+    Returns ``t`` ``[N]``, its ray ``[N]`` (non-decreasing) and each ray's last crossing
+    ``[n]`` (the dense list's last entry). Being all crossings in an interval, a ray's
+    candidates are a contiguous run of its dense sorted list, so consecutive candidates bound
+    the same segments the dense list has there; the margin only adds segments outside the box,
+    which the midpoint test rejects as it would in the dense list.
+    """
+    parts = axis_crossings(rays, aabb, resolution)
+    d = rays.directions
+    n = d.shape[0]
+    t_in, t_out = d.new_zeros(n), d.new_full((n,), math.inf)
+    for axis, s in enumerate(parts):
+        # the slab of a plane-parallel axis does not bound t (outside it the test rejects all)
+        parallel = d[:, axis] == 0
+        f0, f1 = s[:, 0], s[:, -1]
+        t_in = torch.where(parallel, t_in, torch.maximum(t_in, torch.minimum(f0, f1)))
+        t_out = torch.where(parallel, t_out, torch.minimum(t_out, torch.maximum(f0, f1)))
+    margin = BOX_MARGIN * (1.0 + t_out)  # finite: a unit direction has a non-zero component
+    s = torch.cat(parts, dim=1)
+    cand = (s >= (t_in - margin)[:, None]) & (s <= (t_out + margin)[:, None])
+    t = s.masked_select(cand)  # row-major: grouped by ray
+    ray = torch.arange(n, device=d.device).repeat_interleave(cand.sum(dim=1))
+    return _sort_within_rays(t, ray), ray, s.amax(dim=1) if s.shape[1] else d.new_zeros(n)
+
+
+def _sort_within_rays(t: Tensor, ray: Tensor) -> Tensor:
+    """``t`` ``[N]`` (≥ 0) sorted within each run of equal ``ray`` (non-decreasing)."""
+    if t.dtype == torch.float32:
+        # one radix sort of int64 keys (ray, bits of t): the bits of a non-negative float
+        # order as the float does (t + 0.0 turns -0.0 into +0.0)
+        bits = (t + 0.0).view(torch.int32).to(torch.int64)
+        keys = torch.sort((ray << 32) | bits).values
+        return (keys & 0xFFFFFFFF).to(torch.int32).view(torch.float32)
+    order = torch.argsort(t, stable=True)
+    return t[order][torch.argsort(ray[order], stable=True)]
+
+
+def _kept_segments(
+    vertex_sigma: Tensor, aabb: Tensor, rays: Rays, ray: Tensor, a: Tensor, b: Tensor
+):
+    """Bool ``[N]``: candidate segment ``[a, b]`` (of ray ``ray``) has non-zero length and its
+    midpoint lies in the box, in a voxel with a non-zero corner; and that voxel's flat index
+    ``[N]`` (row-major over ``[Rx-1, Ry-1, Rz-1]``; meaningless where not kept). Axis by axis,
+    in the box's unit coordinates (the ray's, not the points', so one multiply-add per
+    axis)."""
     lo, ext = aabb[0], aabb[1] - aabb[0]
     o_u, d_u = (rays.origins - lo) / ext, rays.directions / ext
     mid = 0.5 * (a + b)
     keep = b > a
     flat = torch.zeros_like(mid, dtype=torch.long)
     for axis, r in enumerate(vertex_sigma.shape):
-        u = torch.addcmul(o_u[:, axis : axis + 1], mid, d_u[:, axis : axis + 1])
+        o_a, d_a = (x[:, axis].index_select(0, ray) for x in (o_u, d_u))
+        u = torch.addcmul(o_a, mid, d_a)
         keep &= (u >= 0.0) & (u <= 1.0)
         # voxel index (u = 1 belongs to the last voxel; outside points are masked above)
         flat = flat * (r - 1) + (u * (r - 1)).floor_().clamp_(0, r - 2).long()
-    return keep & nonzero_voxels(vertex_sigma).reshape(-1)[flat], flat
+    return keep & nonzero_voxels(vertex_sigma).reshape(-1).index_select(0, flat), flat
 
 
 def segment_cubics(
@@ -104,7 +159,8 @@ def segment_cubics(
     """
     res = vertex_sigma.shape
     lo, ext = aabb[0], aabb[1] - aabb[0]
-    o_u, d_u = (rays.origins[ray] - lo) / ext, rays.directions[ray] / ext
+    o_u = (rays.origins.index_select(0, ray) - lo) / ext
+    d_u = rays.directions.index_select(0, ray) / ext
     index, rest = [], voxel
     for axis in (2, 1, 0):
         index.append(rest % (res[axis] - 1))
@@ -124,7 +180,9 @@ def segment_cubics(
         [dx * ry * rz + dy * rz + dz for dx in (0, 1) for dy in (0, 1) for dz in (0, 1)],
         device=voxel.device,
     )
-    v = vertex_sigma.reshape(-1)[corner[:, None] + offsets]  # [k, 8], (dx, dy, dz) row-major
+    # [k, 8], (dx, dy, dz) row-major
+    v = vertex_sigma.reshape(-1).index_select(0, (corner[:, None] + offsets).reshape(-1))
+    v = v.view(-1, 8)
     # along x: e(u) = e0 + e1 u for the 4 (dy, dz) edges
     diff = v[:, 4:] - v[:, :4]
     e0, e1 = v[:, :4] + diff * start[0], diff * slope[0]
@@ -153,8 +211,10 @@ def _segments(vertex_sigma: Tensor, aabb: Tensor, rays: Rays, sparse: bool = Tru
     only, each segment's cubic σ ``coef`` ``[n, m, 4]`` (:func:`segment_cubics`; None dense).
 
     Dense (``sparse=False``, the reference): every segment between consecutive grid-plane
-    crossings, ``m = Rx + Ry + Rz``, integrated by 2-point Gauss–Legendre. Sparse: only
-    segments of non-zero length whose voxel has a non-zero corner (:func:`nonzero_voxels`; a
+    crossings, ``m = Rx + Ry + Rz``, integrated by 2-point Gauss–Legendre. Sparse: among the
+    segments between consecutive crossings near the box (:func:`_box_candidates`: the same
+    segments as the full sorted list has there), only those of non-zero length whose voxel
+    has a non-zero corner (:func:`nonzero_voxels`; a
     segment lies in one voxel, its midpoint decides), packed to the front of each row after a
     zero-length segment at the origin (so Λ on the empty stretch before the first one reads 0
     and the inverse keeps the smallest ``t``), and padded with zero-length segments at the
@@ -164,33 +224,41 @@ def _segments(vertex_sigma: Tensor, aabb: Tensor, rays: Rays, sparse: bool = Tru
     give the same Λ to rounding (the same non-zero terms, each integrated exactly, summed in
     the same order).
     """
-    s = voxel_crossings(rays, aabb, vertex_sigma.shape)
-    a, b = s[:, :-1], s[:, 1:]
-    o, d = rays.origins[:, None, :], rays.directions[:, None, :]
     if not sparse:
-        a, b = a.contiguous(), b.contiguous()
+        s = voxel_crossings(rays, aabb, vertex_sigma.shape)
+        a, b = s[:, :-1].contiguous(), s[:, 1:].contiguous()
+        o, d = rays.origins[:, None, :], rays.directions[:, None, :]
         mid = o + (0.5 * (a + b))[..., None] * d
         skip = (b <= a) | ~inside_unit_box((mid - aabb[0]) / (aabb[1] - aabb[0]))
         seg = gl2_integral(vertex_sigma, aabb, o, d, a, b, skip)
         cum = torch.cat([seg.new_zeros(seg.shape[0], 1), torch.cumsum(seg, dim=1)], dim=1)
         return a, b, cum, None
-    keep, voxel = _kept_segments(vertex_sigma, aabb, rays, a, b)
-    n = s.shape[0]
-    m = int(keep.sum(dim=1).max()) + 1 if n else 1
-    rows, cols = keep.nonzero(as_tuple=True)
-    pos = torch.cumsum(keep, dim=1)[rows, cols]  # after the origin segment
-    last = s[:, -1:].expand(n, m)
+    # the candidate segments (flat, by ray, then along it), the kept ones among them in the
+    # same order as in the dense list, and each one's place in its packed row
+    t, ray, last = _box_candidates(rays, aabb, vertex_sigma.shape)
+    n = rays.origins.shape[0]
+    a, b, ray, same_ray = t[:-1], t[1:], ray[:-1], ray[:-1] == ray[1:]
+    keep, voxel = _kept_segments(vertex_sigma, aabb, rays, ray, a, b)
+    keep &= same_ray
+    kept = keep.nonzero()[:, 0]
+    rows, a_k, b_k = (x.index_select(0, kept) for x in (ray, a, b))
+    count = torch.bincount(rows, minlength=n)
+    m = int(count.max()) + 1 if n else 1
+    first = torch.cumsum(count, dim=0) - count  # the first kept segment of each ray
+    pos = torch.arange(kept.shape[0], device=kept.device) - first.index_select(0, rows) + 1
+    last = last[:, None].expand(n, m)
     start, end = last.clone(), last.clone()
     start[:, 0], end[:, 0] = 0.0, 0.0
-    a_k, b_k = a[rows, cols], b[rows, cols]
-    start[rows, pos], end[rows, pos] = a_k, b_k
-    coef_k = segment_cubics(vertex_sigma, aabb, rays, rows, voxel[rows, cols], a_k, b_k)
+    at = rows * m + pos  # flat place in [n, m]
+    start.view(-1).index_copy_(0, at, a_k)
+    end.view(-1).index_copy_(0, at, b_k)
+    coef_k = segment_cubics(vertex_sigma, aabb, rays, rows, voxel.index_select(0, kept), a_k, b_k)
     # ∫ σ over the segment = (b - a) ∫_0^1 Σ c_p u^p du, by the very expression Λ inside a
     # segment uses (at u = 1), so that Λ at a segment's end equals the next cumulative sum
     # bit for bit (the inverse finds the flat stretch after it by comparing the two)
     seg_k = (b_k - a_k) * _cubic_antiderivative(coef_k.unbind(-1), torch.ones_like(a_k))
-    seg = seg_k.new_zeros(n, m).index_put((rows, pos), seg_k)
-    coef = coef_k.new_zeros(n, m, 4).index_put((rows, pos), coef_k)
+    seg = seg_k.new_zeros(n * m).index_copy(0, at, seg_k).view(n, m)
+    coef = coef_k.new_zeros(n * m, 4).index_copy(0, at, coef_k).view(n, m, 4)
     cum = torch.cat([seg.new_zeros(n, 1), torch.cumsum(seg, dim=1)], dim=1)
     return start, end, cum, coef
 
@@ -204,7 +272,10 @@ def _segment_of(start: Tensor, end: Tensor, t: Tensor) -> tuple[Tensor, Tensor, 
 
 def _cubic(coef: Tensor, k: Tensor) -> tuple[Tensor, ...]:
     """The cubics ``coef`` ``[n, m, 4]`` of segments ``k`` ``[n, q]`` → (c0, c1, c2, c3)."""
-    return torch.gather(coef, 1, k[..., None].expand(*k.shape, 4)).unbind(-1)
+    n, m = coef.shape[:2]
+    # one index_select of the flattened rows: the values of gather along dim 1, ~3x faster
+    flat = (k + torch.arange(n, device=k.device)[:, None] * m).reshape(-1)
+    return coef.reshape(n * m, 4).index_select(0, flat).view(*k.shape, 4).unbind(-1)
 
 
 def _fraction(offset: Tensor, length: Tensor) -> Tensor:

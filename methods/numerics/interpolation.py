@@ -114,7 +114,10 @@ class GatherInterpolate(torch.autograd.Function):
             grad_flat = torch.zeros(flat.shape, dtype=flat.dtype, device=flat.device)
             grad_flat.index_add_(0, idx.reshape(-1), rows)
         if ctx.needs_input_grad[2]:
-            grad_w = torch.einsum("nc,nkc->nk", grad_out, flat[idx])
+            # the [n, 8, C] corner rows by index_select (the same values as flat[idx], which
+            # is several times slower on CPU)
+            rows = flat.index_select(0, idx.reshape(-1)).view(*idx.shape, flat.shape[1])
+            grad_w = torch.einsum("nc,nkc->nk", grad_out, rows)
         return grad_flat, None, grad_w
 
 

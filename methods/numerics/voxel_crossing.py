@@ -32,14 +32,13 @@ def grid_sigma(vertex_sigma: Tensor, aabb: Tensor, x: Tensor) -> Tensor:
     return torch.where(inside_unit_box(u), sigma, torch.zeros_like(sigma))
 
 
-def voxel_crossings(rays: Rays, aabb: Tensor, resolution) -> Tensor:
-    """Sorted ray parameters ``[n_rays, Rx + Ry + Rz + 1]`` of all grid-plane crossings, ≥ 0.
-
-    Entry 0 is the origin (s = 0). Crossings behind the origin, and those of planes a ray is
-    parallel to, are placed at 0: they only create zero-length segments.
-    """
+def axis_crossings(rays: Rays, aabb: Tensor, resolution) -> list[Tensor]:
+    """Ray parameters of the crossings with each axis's grid planes, unsorted: one ``[n_rays,
+    R]`` tensor per axis (plane ``i`` of ``R`` in column ``i``, so monotone along each row),
+    clamped to ≥ 0; planes a ray is parallel to are placed at 0. :func:`voxel_crossings` sorts
+    them; the grids' sparse optical depth selects the ones inside the box first."""
     o, d = rays.origins, rays.directions
-    parts = [o.new_zeros(o.shape[0], 1)]
+    parts = []
     for axis, r in enumerate(resolution):
         planes = torch.linspace(0.0, 1.0, r, dtype=o.dtype, device=o.device)
         planes = aabb[0, axis] + planes * (aabb[1, axis] - aabb[0, axis])
@@ -48,7 +47,19 @@ def voxel_crossings(rays: Rays, aabb: Tensor, resolution) -> Tensor:
         s = (planes[None] - o[:, axis : axis + 1]) / torch.where(parallel, torch.ones_like(da), da)
         s = torch.where(parallel, torch.zeros_like(s), s)
         parts.append(s.clamp_min(0.0))
-    return torch.sort(torch.cat(parts, dim=1), dim=1).values
+    return parts
+
+
+def voxel_crossings(rays: Rays, aabb: Tensor, resolution) -> Tensor:
+    """Sorted ray parameters ``[n_rays, Rx + Ry + Rz + 1]`` of all grid-plane crossings, ≥ 0.
+
+    Entry 0 is the origin (s = 0). Crossings behind the origin, and those of planes a ray is
+    parallel to, are placed at 0: they only create zero-length segments.
+    """
+    zero = rays.origins.new_zeros(rays.origins.shape[0], 1)
+    return torch.sort(
+        torch.cat([zero, *axis_crossings(rays, aabb, resolution)], dim=1), dim=1
+    ).values
 
 
 def gl2_integral(vertex_sigma, aabb, o, d, a, b, skip=None):
@@ -65,4 +76,4 @@ def gl2_integral(vertex_sigma, aabb, o, d, a, b, skip=None):
     return half.new_zeros(half.shape).index_put(keep, vals)
 
 
-__all__ = ["GL_NODE", "gl2_integral", "grid_sigma", "voxel_crossings"]
+__all__ = ["GL_NODE", "axis_crossings", "gl2_integral", "grid_sigma", "voxel_crossings"]

@@ -75,28 +75,58 @@ def _material(m, texture: np.ndarray | None = None) -> pyrender.MetallicRoughnes
     )
 
 
+class _OrderedNode(pyrender.Node):
+    """A node whose hash is its given order: pyrender keeps lights in sets and sums their
+    contributions in the sets' iteration order, which for plain nodes follows their memory
+    addresses, so the last bit of a pixel's colour changed from process to process. Small
+    distinct integer hashes make a set iterate in their order (equality stays identity)."""
+
+    def __init__(self, order: int, **kwargs):
+        super().__init__(**kwargs)
+        self._order = int(order)
+
+    def __hash__(self) -> int:
+        return self._order
+
+    def __eq__(self, other) -> bool:
+        return self is other
+
+
 def _pyrender_scene(scene: BrickScene) -> pyrender.Scene:
-    """Opaque parts merged into one mesh per material (draw calls dominate the render time);
-    transparent parts stay separate so pyrender sorts them back to front, and printed parts
-    stay separate because each carries its own texture and UVs."""
+    """Two mesh nodes. The opaque one: untextured parts merged into one primitive per material
+    (draw calls dominate the render time), printed parts one primitive each (each carries its
+    own texture and UVs). The transparent one: each transparent part a primitive, drawn after
+    the opaque node, in the scene's order.
+
+    The draw order is the scene's, so the render is the same in every process: pyrender keeps
+    mesh nodes in a set (iterated in the order of their memory addresses) and sorts them by
+    the distance of their pose to the camera, a tie for parts at the identity pose. With one
+    node per kind the set's order no longer matters. It did where surfaces of two opaque
+    nodes are coplanar (the first drawn wins the depth test; up to 14/255 on a few edge
+    pixels) and where transparent parts overlap. Lights are :class:`_OrderedNode` for the
+    same reason (the last bit of a colour)."""
     sc = pyrender.Scene(bg_color=[0.0, 0.0, 0.0, 0.0], ambient_light=[AMBIENT] * 3)
     opaque: dict[str, list] = {}
+    primitives, transparent = [], []
     for part in scene.parts:
         if part.material.transparent or part.texture is not None:
-            material = _material(part.material, part.texture)
-            sc.add(pyrender.Mesh.from_trimesh(part.mesh, material=material, smooth=False))
+            mesh = pyrender.Mesh.from_trimesh(
+                part.mesh, material=_material(part.material, part.texture), smooth=False
+            )
+            (transparent if part.material.transparent else primitives).extend(mesh.primitives)
         else:
             opaque.setdefault(part.material.name, []).append(part)
     for parts in opaque.values():
         mesh = trimesh.util.concatenate([p.mesh for p in parts])
-        sc.add(
-            pyrender.Mesh.from_trimesh(mesh, material=_material(parts[0].material), smooth=False)
-        )
-    for position, intensity in LIGHTS:
-        sc.add(
-            pyrender.DirectionalLight(color=np.ones(3), intensity=intensity),
-            pose=look_at(np.asarray(position)),
-        )
+        primitives += pyrender.Mesh.from_trimesh(
+            mesh, material=_material(parts[0].material), smooth=False
+        ).primitives
+    for group in (primitives, transparent):
+        if group:
+            sc.add(pyrender.Mesh(primitives=group))
+    for k, (position, intensity) in enumerate(LIGHTS):
+        light = pyrender.DirectionalLight(color=np.ones(3), intensity=intensity)
+        sc.add_node(_OrderedNode(k, light=light, matrix=look_at(np.asarray(position))))
     return sc
 
 

@@ -177,3 +177,35 @@ def test_materials_are_view_dependent():
         colours.append(img[y, x, :3])
     colours = np.array(colours)
     assert np.ptp(colours, axis=0).max() > 0.05
+
+
+def test_draw_order_is_the_scenes_so_renders_repeat():
+    """Two coplanar surfaces: which one shows is decided by the draw order, and that must be
+    the scene's (pyrender iterates its node sets in memory-address order, which made a few
+    edge pixels change from process to process). The same box in red and in blue: listing
+    them the other way round shows the other colour, everywhere on the box."""
+    pose = look_at(sphere_point(3.2, 0.7, 0.6))[None]
+    shown = []
+    for order in (("red", "blue"), ("blue", "red")):
+        s = BrickScene("coplanar")
+        for name in order:
+            s.add(box([1.0, 1.0, 1.0], [-0.5, -0.5, -0.5]), name)
+        rgba, _ = render_views(s, pose, RES, RES, FOCAL)
+        inside = rgba[0, ..., 3] == 1.0
+        assert inside.sum() > 100
+        red_minus_blue = rgba[0, ..., 0][inside] - rgba[0, ..., 2][inside]
+        assert (red_minus_blue > 0).all() or (red_minus_blue < 0).all()  # one colour only
+        shown.append("red" if red_minus_blue.mean() > 0 else "blue")
+    assert shown[0] != shown[1]
+
+
+def test_scene_graph_has_one_opaque_node_and_ordered_lights():
+    """The mechanism behind repeatable renders: opaque parts in one mesh node, transparent
+    ones in another, and light nodes that iterate in :data:`LIGHTS` order in any process."""
+    from nvsbench.scenes.render import LIGHTS, _pyrender_scene
+
+    sc = _pyrender_scene(build_scene("lego_glass"))
+    kinds = sorted(n.mesh.is_transparent for n in sc.mesh_nodes)
+    assert kinds == [False, True]
+    intensities = [n.light.intensity for n in sc.light_nodes]
+    assert intensities == [i for _, i in LIGHTS]

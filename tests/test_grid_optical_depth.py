@@ -341,3 +341,43 @@ def test_segment_cubics_are_the_trilinear_density_along_the_segment():
     (dlam,) = torch.autograd.grad(g(tt).sum(), tt)
     torch.testing.assert_close(dlam, g.density(tt.detach()), rtol=1e-10, atol=1e-12)
     assert GridOpticalDepth(v, AABB, rays, sparse=False).density(ts) is None
+
+
+def test_newton_drops_converged_elements_without_changing_any():
+    """The inverse's safeguarded Newton drops elements once they converge; every element must
+    end exactly where a full-width loop (each element iterated until all have converged,
+    converged ones frozen) puts it, in float32 and float64, flat stretches and all."""
+    from nvsbench.methods.fields.grid_optical_depth import (
+        INVERT_MAX_ITERS,
+        _safeguarded_newton,
+    )
+
+    for dtype in (torch.float32, torch.float64):
+        g = torch.Generator().manual_seed(2)
+        n = (64, 9)
+        c = torch.rand(4, *n, generator=g, dtype=torch.float64).to(dtype)
+        c[1:, :, ::3] = 0.0  # linear σ: Newton is exact at once
+        c[:, 5, :] = 0.0  # flat: σ ≡ 0, target 0
+        length = 0.1 + torch.rand(*n, generator=g, dtype=torch.float64).to(dtype)
+        s = tuple(ci * length for ci in c)
+        p = (s[0], s[1] / 2, s[2] / 3, s[3] / 4)
+        total = sum(p)
+        target = total * torch.rand(*n, generator=g, dtype=torch.float64).to(dtype)
+        u0 = (target / total.clamp_min(torch.finfo(dtype).tiny)).clamp(0.0, 1.0)
+        tol = torch.clamp(1e-12 * target.abs().clamp_min(1.0), min=8 * torch.finfo(dtype).eps)
+        # reference: the full-width loop
+        u, lo, hi = u0.clone(), torch.zeros_like(u0), torch.ones_like(u0)
+        for _ in range(INVERT_MAX_ITERS):
+            f = u * (p[0] + u * (p[1] + u * (p[2] + u * p[3]))) - target
+            done = f.abs() <= tol
+            if bool(done.all()):
+                break
+            lo, hi = torch.where(f < 0, u, lo), torch.where(f > 0, u, hi)
+            gr = s[0] + u * (s[1] + u * (s[2] + u * s[3]))
+            newton = u - f / torch.where(gr > 0, gr, torch.ones_like(gr))
+            ok = (gr > 0) & (newton > lo) & (newton < hi)
+            u = torch.where(done, u, torch.where(ok, newton, 0.5 * (lo + hi)))
+        fast = _safeguarded_newton(u0, p, s, target, tol)
+        assert fast.shape == u0.shape and torch.equal(fast, u)
+        f = fast * (p[0] + fast * (p[1] + fast * (p[2] + fast * p[3]))) - target
+        assert bool((f.abs() <= tol).all())

@@ -396,35 +396,52 @@ class GridOpticalDepth(RayOpticalDepth):
         s0, s1, s2, s3 = (ci * length for ci in c)
         p1, p2, p3, p4 = s0, s1 / 2, s2 / 3, s3 / 4
         target = tau - base
-
-        def residual(u):
-            return u * (p1 + u * (p2 + u * (p3 + u * p4))) - target
-
-        def slope(u):
-            return s0 + u * (s1 + u * (s2 + u * s3))
-
         total = p1 + p2 + p3 + p4
         u = (target / total.clamp_min(torch.finfo(dtype).tiny)).clamp(0.0, 1.0)
-        lo, hi = torch.zeros_like(u), torch.ones_like(u)
         tol = torch.clamp(
             INVERT_TOL * target.abs().clamp_min(1.0),
             min=INVERT_ULPS * torch.finfo(dtype).eps * tau.abs().clamp_min(1.0),
         )
-        for _ in range(INVERT_MAX_ITERS):
-            f = residual(u)
-            done = f.abs() <= tol
-            if bool(done.all()):
-                break
-            lo = torch.where(f < 0, u, lo)
-            hi = torch.where(f > 0, u, hi)
-            g = slope(u)
-            newton = u - f / torch.where(g > 0, g, torch.ones_like(g))
-            ok = (g > 0) & (newton > lo) & (newton < hi)
-            u = torch.where(done, u, torch.where(ok, newton, 0.5 * (lo + hi)))
+        u = _safeguarded_newton(u, (p1, p2, p3, p4), (s0, s1, s2, s3), target, tol)
         t = a + u * length
         # τ above the total along the ray: no solution, the ray ends at far.
         t = torch.where(tau > cum[:, -1:], far[:, None].expand_as(t), t)
         return torch.minimum(torch.maximum(t, near[:, None]), far[:, None])
+
+
+def _safeguarded_newton(u, p, s, target, tol):
+    """Solve ``u (p1 + u (p2 + u (p3 + u p4))) = target`` for ``u`` in [0, 1] (the residual
+    increasing, its slope ``s0 + u (s1 + u (s2 + u s3))`` ≥ 0): Newton from ``u``, bisection
+    where a step leaves the bracket or the slope is 0, until ``|residual| ≤ tol`` or
+    :data:`INVERT_MAX_ITERS` steps. Element-wise; the ones that have converged are dropped from
+    the iteration (most do within 2 steps), which changes no value: each element sees the same
+    arithmetic it would see in a full-width loop."""
+    shape = u.shape
+    p1, p2, p3, p4, s0, s1, s2, s3, target, tol = (x.reshape(-1) for x in (*p, *s, target, tol))
+    out = u.reshape(-1).clone()
+    live = torch.arange(out.shape[0], device=out.device)
+    u = out
+    lo, hi = torch.zeros_like(u), torch.ones_like(u)
+    for _ in range(INVERT_MAX_ITERS):
+        f = u * (p1 + u * (p2 + u * (p3 + u * p4))) - target
+        done = f.abs() <= tol
+        if bool(done.all()):
+            break
+        lo = torch.where(f < 0, u, lo)
+        hi = torch.where(f > 0, u, hi)
+        g = s0 + u * (s1 + u * (s2 + u * s3))
+        newton = u - f / torch.where(g > 0, g, torch.ones_like(g))
+        ok = (g > 0) & (newton > lo) & (newton < hi)
+        step = torch.where(ok, newton, 0.5 * (lo + hi))
+        fin = done.nonzero()[:, 0]
+        out.index_copy_(0, live.index_select(0, fin), u.index_select(0, fin))  # converged
+        go = (~done).nonzero()[:, 0]
+        live, u, lo, hi, p1, p2, p3, p4, s0, s1, s2, s3, target, tol = (
+            x.index_select(0, go)
+            for x in (live, step, lo, hi, p1, p2, p3, p4, s0, s1, s2, s3, target, tol)
+        )
+    out.index_copy_(0, live, u)
+    return out.view(shape)
 
 
 class ExactGridOpticalDepth:

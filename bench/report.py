@@ -450,6 +450,12 @@ def provenance(records: list[dict]) -> str:
     protos = sorted(
         {(r.get("protocol") or {}).get("name", "?") for r in records if r["status"] == STATUS_OK}
     )
+    datasets = sorted(
+        {
+            f"{r.get('scene', '?')} {((r.get('dataset') or {}).get('files_sha256') or '?')[:12]}"
+            for r in records
+        }
+    )
     v = records[0].get("versions", {}) if records else {}
     lines = [
         f"- protocol: {', '.join(protos)}",
@@ -462,6 +468,7 @@ def provenance(records: list[dict]) -> str:
         f"- device: {', '.join(devices)}; processor: {', '.join(procs)}; torch threads: "
         f"{', '.join(threads)}",
         "- versions: " + ", ".join(f"{k} {val}" for k, val in v.items() if val),
+        "- datasets (scene, sha256 of its files): " + ", ".join(datasets),
     ]
     return "\n".join(lines)
 

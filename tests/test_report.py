@@ -50,7 +50,9 @@ def make_record(
         rec["error"] = error
     if curve is not None:
         rec["curve"] = curve
-    write_json_atomic(root / "toy" / rec["cell"] / "result.json", rec)
+    path = root / "toy" / rec["cell"] / "result.json"
+    write_json_atomic(path, rec)
+    return path
 
 
 def test_report_tables_and_strict_mode(tmp_path):
@@ -144,6 +146,25 @@ def test_provenance_names_the_commit_and_whether_the_code_was_committed(tmp_path
     text = out.read_text()
     assert "commit 000000000000 (committed code, no local changes)" in text
     assert "uncommitted" not in text.replace("no local changes", "")
+    assert "datasets (scene, sha256 of its files): toy ?" in text  # the record names none
+
+
+def test_provenance_names_each_scenes_dataset_files(tmp_path):
+    """Records state the sha256 over their dataset's files; a report on records from two
+    generations of one scene lists both."""
+    import json
+
+    results = tmp_path / "results"
+    for i, (field, sha) in enumerate([("nerf", "ab" * 32), ("dvgo", "cd" * 32)]):
+        path = make_record(results, field, "quadrature", 20.0 + i)
+        rec = json.loads(path.read_text())
+        rec["dataset"] = {"files_sha256": sha}
+        path.write_text(json.dumps(rec))
+    out = tmp_path / "p.md"
+    report.main([str(results), "-o", str(out)])
+    assert "datasets (scene, sha256 of its files): toy abababababab, toy cdcdcdcdcdcd" in (
+        out.read_text()
+    )
 
 
 def test_seed_claims_hold_reverse_or_stay_unresolved(tmp_path):

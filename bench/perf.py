@@ -247,6 +247,8 @@ def measure_cells(
     time is the median of its rounds. One failing cell is reported, not fatal."""
     rows, live = [], []
     for c in cells:
+        if "error" in c:  # it failed to prepare: keep that error
+            continue
         try:
             c["static"] = measure_static(c, dataset, device=device, render=render)
             c["times"] = []

@@ -352,11 +352,13 @@ def test_newton_drops_converged_elements_without_changing_any():
         _safeguarded_newton,
     )
 
-    for dtype in (torch.float32, torch.float64):
+    for dtype, constant in ((torch.float32, False), (torch.float64, False), (torch.float32, True)):
         g = torch.Generator().manual_seed(2)
         n = (64, 9)
         c = torch.rand(4, *n, generator=g, dtype=torch.float64).to(dtype)
-        c[1:, :, ::3] = 0.0  # linear σ: Newton is exact at once
+        c[1:, :, ::3] = 0.0  # constant σ: the first guess is exact
+        if constant:  # all converge before the first step
+            c[1:] = 0.0
         c[:, 5, :] = 0.0  # flat: σ ≡ 0, target 0
         length = 0.1 + torch.rand(*n, generator=g, dtype=torch.float64).to(dtype)
         s = tuple(ci * length for ci in c)

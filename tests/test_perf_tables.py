@@ -37,3 +37,20 @@ def test_state_note_names_the_state():
     assert "as initialised" in state_note(0, None)
     assert "50 warm-up" in state_note(50, None)
     assert "`quick` budget" in state_note(0, "quick")
+
+
+def test_a_cell_that_failed_to_prepare_keeps_its_own_error():
+    """nvs-perf records a cell whose preparation raised with that error; measuring must skip
+    it (it has no field to time) rather than replace the error with a KeyError."""
+    from nvsbench.bench.perf import measure_cells
+
+    failed = {"field_name": "ours_grid", "integ_name": "ours_unbiased", "error": "RuntimeError: x"}
+    rows = measure_cells([failed], None, steps=1, repeats=1, device="cpu", peak_gflops=1.0)
+    assert rows == [
+        {
+            "field": "ours_grid",
+            "integrator": "ours_unbiased",
+            "compiled": False,
+            "error": "RuntimeError: x",
+        }
+    ]

@@ -418,9 +418,9 @@ def _safeguarded_newton(u, p, s, target, tol):
     arithmetic it would see in a full-width loop."""
     shape = u.shape
     p1, p2, p3, p4, s0, s1, s2, s3, target, tol = (x.reshape(-1) for x in (*p, *s, target, tol))
-    out = u.reshape(-1).clone()
+    u = u.reshape(-1)
+    out = u.clone()
     live = torch.arange(out.shape[0], device=out.device)
-    u = out
     lo, hi = torch.zeros_like(u), torch.ones_like(u)
     for _ in range(INVERT_MAX_ITERS):
         f = u * (p1 + u * (p2 + u * (p3 + u * p4))) - target

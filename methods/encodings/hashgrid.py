@@ -176,7 +176,9 @@ class HashGrid(nn.Module):
     def forward(self, x: Tensor) -> Tensor:
         """``x [n, 3]`` in [0, 1]^3 -> features ``[n, L · F]`` (level-major)."""
         rows, w = self._corner_indices_lcn(x)
-        feats = self.table[rows]  # [L, 8, n, F]
+        # [L, 8, n, F] by index_select: a backward that accumulates in index order at any
+        # thread count (see sparse_voxels.SparseVoxels.interpolate)
+        feats = self.table.index_select(0, rows.reshape(-1)).view(*rows.shape, -1)
         out = (feats * w[..., None]).sum(dim=1)  # [L, n, F]
         return out.permute(1, 0, 2).reshape(x.shape[0], self.out_dim)
 

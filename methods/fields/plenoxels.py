@@ -66,7 +66,9 @@ def sampled_total_variation(flat: Tensor, resolution, voxel_mask: Tensor, n: int
     j, k = rem // vz, rem % vz
     base = (i * ry + j) * rz + k
     # one gather for the corner and its +x, +y, +z neighbours: one dense gradient, not four
-    rows = flat[torch.stack([base, base + ry * rz, base + rz, base + 1])]  # [4, n, C]
+    # (by index_select: its backward accumulates in index order at any thread count)
+    idx = torch.stack([base, base + ry * rz, base + rz, base + 1]).reshape(-1)
+    rows = flat.index_select(0, idx).view(4, -1, flat.shape[1])  # [4, n, C]
     return (rows[1:] - rows[:1]).square().sum(dim=0).mean()
 
 

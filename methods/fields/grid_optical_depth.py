@@ -10,8 +10,9 @@ capability from :class:`ExactGridOpticalDepth`.
 
 over the segments between consecutive grid-plane crossings (:mod:`methods.numerics.
 voxel_crossing`), of which only those in a voxel with a non-zero corner are kept (sparse:
-only the crossings inside the box are sorted, flat, by one radix sort over all rays, and
-empty space costs one midpoint test per segment there and nothing else); ``k`` is the last
+only the crossings from the box's entry to its exit, with a margin, are sorted, flat, by one
+radix sort over all rays, and empty space costs one midpoint test per segment there and
+nothing else); ``k`` is the last
 kept segment starting at or before ``t`` (``searchsorted``) and ``cum_k`` the sum of the kept
 segments before it. Each kept segment's cubic is read once from its voxel's 8 corners
 (:func:`segment_cubics`): Λ inside it is its antiderivative, σ its value, and the inverse
@@ -105,7 +106,7 @@ def _box_candidates(rays: Rays, aabb: Tensor, resolution) -> tuple[Tensor, Tenso
     cand = (s >= (t_in - margin)[:, None]) & (s <= (t_out + margin)[:, None])
     t = s.masked_select(cand)  # row-major: grouped by ray
     ray = torch.arange(n, device=d.device).repeat_interleave(cand.sum(dim=1))
-    return _sort_within_rays(t, ray), ray, s.amax(dim=1) if s.shape[1] else d.new_zeros(n)
+    return _sort_within_rays(t, ray), ray, s.amax(dim=1)  # s ≥ 0: the origin's 0 is below
 
 
 def _sort_within_rays(t: Tensor, ray: Tensor) -> Tensor:
@@ -214,8 +215,8 @@ def _segments(vertex_sigma: Tensor, aabb: Tensor, rays: Rays, sparse: bool = Tru
     crossings, ``m = Rx + Ry + Rz``, integrated by 2-point Gauss–Legendre. Sparse: among the
     segments between consecutive crossings near the box (:func:`_box_candidates`: the same
     segments as the full sorted list has there), only those of non-zero length whose voxel
-    has a non-zero corner (:func:`nonzero_voxels`; a
-    segment lies in one voxel, its midpoint decides), packed to the front of each row after a
+    has a non-zero corner (:func:`nonzero_voxels`; a segment lies in one voxel, its midpoint
+    decides), packed to the front of each row after a
     zero-length segment at the origin (so Λ on the empty stretch before the first one reads 0
     and the inverse keeps the smallest ``t``), and padded with zero-length segments at the
     ray's last crossing; ``m`` is 1 + the largest count over the rays. Each kept segment

@@ -379,7 +379,7 @@ def test_newton_drops_converged_elements_without_changing_any():
             newton = u - f / torch.where(gr > 0, gr, torch.ones_like(gr))
             ok = (gr > 0) & (newton > lo) & (newton < hi)
             u = torch.where(done, u, torch.where(ok, newton, 0.5 * (lo + hi)))
-        fast = _safeguarded_newton(u0, p, s, target, tol)
+        fast = _safeguarded_newton(s, target, tol)
         assert fast.shape == u0.shape and torch.equal(fast, u)
         f = fast * (p[0] + fast * (p[1] + fast * (p[2] + fast * p[3]))) - target
         assert bool((f.abs() <= tol).all())

@@ -8,7 +8,6 @@ index order at any thread count, so these gradients must repeat bit for bit and 
 1-thread ones.
 """
 
-import pytest
 import torch
 
 from nvsbench.methods.encodings.hashgrid import HashGrid
@@ -16,14 +15,6 @@ from nvsbench.methods.encodings.sparse_voxels import SparseVoxels
 from nvsbench.methods.fields.plenoxels import sampled_total_variation
 
 REPEATS = 3
-
-
-@pytest.fixture
-def two_threads():
-    before = torch.get_num_threads()
-    torch.set_num_threads(2)
-    yield
-    torch.set_num_threads(before)
 
 
 def grads(param, loss_fn, threads):
@@ -37,13 +28,17 @@ def grads(param, loss_fn, threads):
 
 
 def assert_repeats(param, loss_fn):
-    two = grads(param, loss_fn, 2)
-    one = grads(param, loss_fn, 1)
+    before = torch.get_num_threads()
+    try:
+        two = grads(param, loss_fn, 2)
+        one = grads(param, loss_fn, 1)
+    finally:
+        torch.set_num_threads(before)
     assert all(torch.equal(two[0], g) for g in two[1:]), "2 threads: gradient changed"
     assert torch.equal(two[0], one[0]), "2 threads and 1 thread differ"
 
 
-def test_sparse_voxel_embeddings(two_threads):
+def test_sparse_voxel_embeddings():
     g = torch.Generator().manual_seed(0)
     sv = SparseVoxels([[-1.0, -1.0, -1.0], [1.0, 1.0, 1.0]], resolution=8, embed_dim=16)
     n = 60_000  # many points per voxel: every vertex row gathered hundreds of times
@@ -53,7 +48,7 @@ def test_sparse_voxel_embeddings(two_threads):
     assert_repeats(sv.embeddings, lambda: (sv.interpolate(vid, frac) * up).sum())
 
 
-def test_hash_grid_table(two_threads):
+def test_hash_grid_table():
     g = torch.Generator().manual_seed(1)
     grid = HashGrid(
         n_levels=4, n_features=2, log2_table_size=12, base_resolution=8, max_resolution=64
@@ -63,7 +58,7 @@ def test_hash_grid_table(two_threads):
     assert_repeats(grid.table, lambda: (grid(x) * up).sum())
 
 
-def test_plenoxels_sampled_tv(two_threads):
+def test_plenoxels_sampled_tv():
     res = (9, 9, 9)
     flat = torch.randn(9 * 9 * 9, 27, generator=torch.Generator().manual_seed(2))
     flat.requires_grad_(True)

@@ -23,6 +23,8 @@ import math
 import torch
 from torch import Tensor, nn
 
+from nvsbench.methods.numerics.interpolation import gather_rows
+
 # The paper's per-dimension hash primes (§3, eq. 4); π_0 = 1 keeps memory coherence in x.
 HASH_PRIMES = (1, 2654435761, 805459861)
 # Initial table entries ~ U(-INIT_SCALE, INIT_SCALE) (paper §4: "U(-1e-4, 1e-4)"), small so the
@@ -176,9 +178,7 @@ class HashGrid(nn.Module):
     def forward(self, x: Tensor) -> Tensor:
         """``x [n, 3]`` in [0, 1]^3 -> features ``[n, L · F]`` (level-major)."""
         rows, w = self._corner_indices_lcn(x)
-        # [L, 8, n, F] by index_select: a backward that accumulates in index order at any
-        # thread count (see sparse_voxels.SparseVoxels.interpolate)
-        feats = self.table.index_select(0, rows.reshape(-1)).view(*rows.shape, -1)
+        feats = gather_rows(self.table, rows)  # [L, 8, n, F]
         out = (feats * w[..., None]).sum(dim=1)  # [L, n, F]
         return out.permute(1, 0, 2).reshape(x.shape[0], self.out_dim)
 

@@ -26,6 +26,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
+from nvsbench.methods.numerics.interpolation import gather_rows
 from nvsbench.methods.rays import Rays
 
 # Segments shorter than this (in units of t, i.e. world length for unit directions) are
@@ -276,11 +277,7 @@ class SparseVoxels(nn.Module):
         ``frac [n, 3]`` -> ``[n, C]``."""
         rows = self.voxel_vertices[voxel_id]  # [n, 8]
         w = trilinear_weights(frac)  # [n, 8]
-        # index_select, not self.embeddings[rows]: its backward (index_add_) accumulates in
-        # index order at any thread count; advanced indexing's (index_put_ with accumulate)
-        # changed the last bits from run to run with 2 threads
-        emb = self.embeddings.index_select(0, rows.reshape(-1)).view(*rows.shape, -1)
-        return (emb * w[..., None]).sum(dim=-2)
+        return (gather_rows(self.embeddings, rows) * w[..., None]).sum(dim=-2)
 
     def forward(self, x: Tensor) -> tuple[Tensor, Tensor]:
         """``x [n, 3]`` -> ``(embedding [n, C], occupied [n])``; embedding is 0 outside."""

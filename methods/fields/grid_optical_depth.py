@@ -33,7 +33,7 @@ from torch import Tensor
 
 from nvsbench.methods.encodings.vertex_mask import voxel_mask_from_vertices
 from nvsbench.methods.fields.base import RayOpticalDepth
-from nvsbench.methods.numerics.interpolation import inside_unit_box, trilinear
+from nvsbench.methods.numerics.interpolation import gather_rows, inside_unit_box, trilinear
 from nvsbench.methods.numerics.voxel_crossing import (
     axis_crossings,
     gl2_integral,
@@ -182,8 +182,7 @@ def segment_cubics(
         device=voxel.device,
     )
     # [k, 8], (dx, dy, dz) row-major
-    v = vertex_sigma.reshape(-1).index_select(0, (corner[:, None] + offsets).reshape(-1))
-    v = v.view(-1, 8)
+    v = gather_rows(vertex_sigma.reshape(-1, 1), corner[:, None] + offsets)[..., 0]
     # along x: e(u) = e0 + e1 u for the 4 (dy, dz) edges
     diff = v[:, 4:] - v[:, :4]
     e0, e1 = v[:, :4] + diff * start[0], diff * slope[0]
@@ -274,9 +273,9 @@ def _segment_of(start: Tensor, end: Tensor, t: Tensor) -> tuple[Tensor, Tensor, 
 def _cubic(coef: Tensor, k: Tensor) -> tuple[Tensor, ...]:
     """The cubics ``coef`` ``[n, m, 4]`` of segments ``k`` ``[n, q]`` → (c0, c1, c2, c3)."""
     n, m = coef.shape[:2]
-    # one index_select of the flattened rows: the values of gather along dim 1, ~3x faster
-    flat = (k + torch.arange(n, device=k.device)[:, None] * m).reshape(-1)
-    return coef.reshape(n * m, 4).index_select(0, flat).view(*k.shape, 4).unbind(-1)
+    # rows of the flattened [n·m, 4]: the values of gather along dim 1, ~3x faster
+    flat = k + torch.arange(n, device=k.device)[:, None] * m
+    return gather_rows(coef.reshape(n * m, 4), flat).unbind(-1)
 
 
 def _fraction(offset: Tensor, length: Tensor) -> Tensor:
@@ -394,29 +393,30 @@ class GridOpticalDepth(RayOpticalDepth):
             c = sol[..., 0].unbind(-1)
         # Λ(a + u L) = base + L P(u) with P(u) = ∫_0^u σ(a + v L) dv = Σ_k c_k u^(k+1)/(k+1)
         # and P'(u) = σ(a + u L); both by Horner.
-        s0, s1, s2, s3 = (ci * length for ci in c)
-        p1, p2, p3, p4 = s0, s1 / 2, s2 / 3, s3 / 4
         target = tau - base
-        total = p1 + p2 + p3 + p4
-        u = (target / total.clamp_min(torch.finfo(dtype).tiny)).clamp(0.0, 1.0)
         tol = torch.clamp(
             INVERT_TOL * target.abs().clamp_min(1.0),
             min=INVERT_ULPS * torch.finfo(dtype).eps * tau.abs().clamp_min(1.0),
         )
-        u = _safeguarded_newton(u, (p1, p2, p3, p4), (s0, s1, s2, s3), target, tol)
+        u = _safeguarded_newton(tuple(ci * length for ci in c), target, tol)
         t = a + u * length
         # τ above the total along the ray: no solution, the ray ends at far.
         t = torch.where(tau > cum[:, -1:], far[:, None].expand_as(t), t)
         return torch.minimum(torch.maximum(t, near[:, None]), far[:, None])
 
 
-def _safeguarded_newton(u, p, s, target, tol):
-    """Solve ``u (p1 + u (p2 + u (p3 + u p4))) = target`` for ``u`` in [0, 1] (the residual
-    increasing, its slope ``s0 + u (s1 + u (s2 + u s3))`` ≥ 0): Newton from ``u``, bisection
-    where a step leaves the bracket or the slope is 0, until ``|residual| ≤ tol`` or
-    :data:`INVERT_MAX_ITERS` steps. Element-wise; the ones that have converged are dropped from
-    the iteration (most do within 2 steps), which changes no value: each element sees the same
-    arithmetic it would see in a full-width loop."""
+def _safeguarded_newton(s, target, tol):
+    """Solve ``P(u) = u (p1 + u (p2 + u (p3 + u p4))) = target`` for ``u`` in [0, 1], where
+    ``P' = s0 + u (s1 + u (s2 + u s3)) ≥ 0`` (``s`` = (s0, s1, s2, s3), so p_k = s_(k-1) / k):
+    Newton from the linear guess target / P(1), bisection where a step leaves the bracket or the
+    slope is 0, until ``|P(u) - target| ≤ tol`` or :data:`INVERT_MAX_ITERS` steps.
+    Element-wise; the ones that have converged are dropped from the iteration (most do within
+    2 steps), which changes no value: each element sees the same arithmetic it would see in a
+    full-width loop."""
+    s0, s1, s2, s3 = s
+    p = (s0, s1 / 2, s2 / 3, s3 / 4)
+    total = p[0] + p[1] + p[2] + p[3]
+    u = (target / total.clamp_min(torch.finfo(target.dtype).tiny)).clamp(0.0, 1.0)
     shape = u.shape
     p1, p2, p3, p4, s0, s1, s2, s3, target, tol = (x.reshape(-1) for x in (*p, *s, target, tol))
     u = u.reshape(-1)

@@ -43,6 +43,7 @@ from nvsbench.methods.numerics.interpolation import (
     channels_first,
     channels_last,
     gather_interpolate,
+    gather_rows,
     upsample_grid,
 )
 
@@ -66,9 +67,7 @@ def sampled_total_variation(flat: Tensor, resolution, voxel_mask: Tensor, n: int
     j, k = rem // vz, rem % vz
     base = (i * ry + j) * rz + k
     # one gather for the corner and its +x, +y, +z neighbours: one dense gradient, not four
-    # (by index_select: its backward accumulates in index order at any thread count)
-    idx = torch.stack([base, base + ry * rz, base + rz, base + 1]).reshape(-1)
-    rows = flat.index_select(0, idx).view(4, -1, flat.shape[1])  # [4, n, C]
+    rows = gather_rows(flat, torch.stack([base, base + ry * rz, base + rz, base + 1]))  # [4, n, C]
     return (rows[1:] - rows[:1]).square().sum(dim=0).mean()
 
 

@@ -90,6 +90,15 @@ def corner_indices_weights(u: Tensor, resolution) -> tuple[Tensor, Tensor]:
     return base[:, None] + offsets, w.reshape(-1, 8)
 
 
+def gather_rows(flat: Tensor, idx: Tensor) -> Tensor:
+    """``flat[idx]`` for ``flat`` ``[V, C]`` and integer ``idx`` of any shape → ``[*idx.shape,
+    C]``, by one ``index_select``: the same values, several times faster on CPU, and a backward
+    (``index_add_``) that sums duplicate rows in index order at any thread count (advanced
+    indexing's, ``index_put_`` with accumulate, sums them in a run-dependent order with more
+    than one thread). Every parameter gather of the fields goes through it."""
+    return flat.index_select(0, idx.reshape(-1)).view(*idx.shape, flat.shape[1])
+
+
 class GatherInterpolate(torch.autograd.Function):
     """``out[n, c] = Σ_k w[n, k] · flat[idx[n, k], c]``.
 
@@ -114,10 +123,7 @@ class GatherInterpolate(torch.autograd.Function):
             grad_flat = torch.zeros(flat.shape, dtype=flat.dtype, device=flat.device)
             grad_flat.index_add_(0, idx.reshape(-1), rows)
         if ctx.needs_input_grad[2]:
-            # the [n, 8, C] corner rows by index_select (the same values as flat[idx], which
-            # is several times slower on CPU)
-            rows = flat.index_select(0, idx.reshape(-1)).view(*idx.shape, flat.shape[1])
-            grad_w = torch.einsum("nc,nkc->nk", grad_out, rows)
+            grad_w = torch.einsum("nc,nkc->nk", grad_out, gather_rows(flat, idx))
         return grad_flat, None, grad_w
 
 
@@ -253,6 +259,7 @@ __all__ = [
     "check_unit_points",
     "corner_indices_weights",
     "gather_interpolate",
+    "gather_rows",
     "inside_unit_box",
     "is_nested",
     "trilinear",

@@ -270,22 +270,93 @@ def test_sparse_build_keeps_the_dense_lists_segments(dtype):
     assert built.segments == 1 + max(map(len, ref))
 
 
-def test_radix_sort_within_rays_matches_a_stable_sort():
-    """float32 t sorted within each ray by int64 (ray, bits) keys, -0.0 included, equals the
-    comparison sort used for other dtypes."""
-    from nvsbench.methods.fields.grid_optical_depth import _sort_within_rays
+def test_radix_sort_by_ray_matches_a_stable_sort():
+    """float32 t sorted by ray, then t, by int64 (ray, bits) keys, -0.0 included, equals the
+    comparison sort used for other dtypes, rays included (the input is not grouped by ray)."""
+    from nvsbench.methods.fields.grid_optical_depth import _sort_by_ray
 
     g = torch.Generator().manual_seed(1)
-    ray = torch.sort(torch.randint(0, 50, (2000,), generator=g)).values
+    ray = torch.randint(0, 50, (2000,), generator=g)
     t = torch.rand(2000, generator=g) * 7.0
     t[::97] = 0.0
     t[5::101] = -0.0
     t[7::13] = t[8::13][: t[7::13].shape[0]]  # ties
-    fast = _sort_within_rays(t, ray)
-    order = torch.argsort(t.double(), stable=True)
-    slow = t[order][torch.argsort(ray[order], stable=True)]
-    assert torch.equal(fast, slow)
-    assert bool((fast[1:][ray[1:] == ray[:-1]] >= fast[:-1][ray[1:] == ray[:-1]]).all())
+    fast_t, fast_ray = _sort_by_ray(t, ray)
+    slow_t, slow_ray = _sort_by_ray(t.double(), ray)
+    assert torch.equal(fast_t.double(), slow_t) and torch.equal(fast_ray, slow_ray)
+    assert torch.equal(fast_ray, torch.sort(ray).values)
+    same = fast_ray[1:] == fast_ray[:-1]
+    assert bool((fast_t[1:][same] >= fast_t[:-1][same]).all())
+
+
+def test_block_mask_is_the_dilated_occupancy_per_block():
+    """A block is marked when a voxel in it, or next to it (26 neighbours), is occupied; the
+    last block along an axis may be thinner."""
+    from nvsbench.methods.fields.grid_optical_depth import block_mask
+
+    g = torch.Generator().manual_seed(4)
+    occ = torch.rand(13, 9, 17, generator=g) > 0.985
+    got = block_mask(occ, 4)
+    assert got.shape == (4, 3, 5)
+    for bx in range(4):
+        for by in range(3):
+            for bz in range(5):
+                x0, y0, z0 = 4 * bx - 1, 4 * by - 1, 4 * bz - 1
+                near = occ[max(x0, 0) : x0 + 6, max(y0, 0) : y0 + 6, max(z0, 0) : z0 + 6]
+                want = bool(near.any())
+                assert bool(got[bx, by, bz]) == want
+    assert 0 < int(got.sum()) < got.numel()
+
+
+def grazing_rays(dtype):
+    """Rays that run along block planes or a hair off them, through grid vertices (ties of
+    three axes' crossings) and from inside the box, on the cube [0, 1]³ with 33 vertices per
+    axis (block planes every 8 voxels at multiples of 0.25)."""
+    o, d = [], []
+    for off in (0.0, 1e-7, -1e-7, 3e-6):
+        for plane in (0.25, 0.5, 0.75):
+            o.append([-1.0, plane + off, 0.3]), d.append([1.0, 0.0, 0.0])
+            o.append([-1.0, 0.3 + off, plane]), d.append([0.8, 0.0, 0.6])
+            o.append([plane + off, -1.0, -1.0]), d.append([0.0, 0.6, 0.8])
+    for k in (1, 2, 3):
+        o.append([-0.5, -0.5, -0.5]), d.append([1.0, 1.0, 1.0])  # through every diagonal vertex
+        o.append([0.25 * k, 0.25 * k, 0.25 * k]), d.append([0.48, -0.6, 0.64])  # from a vertex
+        o.append([0.5, 0.5, 0.5]), d.append([k, -1.0, 2.0])  # from inside
+    o, d = torch.tensor(o, dtype=torch.float64), torch.tensor(d, dtype=torch.float64)
+    return Rays(o.to(dtype), (d / d.norm(dim=-1, keepdim=True)).to(dtype))
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+@pytest.mark.parametrize("block", [2, 8, 64])
+def test_block_pass_keeps_every_segment_of_a_sparse_grid(dtype, block, monkeypatch):
+    """The first pass over block planes restricts the candidates to each ray's stretch through
+    marked blocks. On a grid with scattered occupied voxels (many blocks empty, many rays
+    through none) it must keep exactly the dense list's segments, for rays grazing block
+    planes, through vertices and from inside; and the block size changes nothing."""
+    from nvsbench.methods.fields import grid_optical_depth as G
+
+    monkeypatch.setattr(G, "BLOCK", block)
+    aabb = torch.tensor([[0.0, 0.0, 0.0], [1.0, 1.0, 1.0]], dtype=dtype)
+    g = torch.Generator().manual_seed(9)
+    v = torch.zeros(33, 33, 33, dtype=torch.float64)
+    live = torch.rand(33, 33, 33, generator=g) > 0.997
+    v[live] = 0.5 + torch.rand(int(live.sum()), generator=g, dtype=torch.float64)
+    v[8, 8:17, 16] = 1.0  # a rod along a block edge
+    v = v.to(dtype)
+    r = random_rays(60, seed=41)
+    centred = Rays(0.5 + r.origins / 3.0, r.directions)
+    rays = grazing_rays(dtype)
+    rays = Rays(
+        torch.cat([centred.origins.to(dtype), rays.origins]),
+        torch.cat([centred.directions.to(dtype), rays.directions]),
+    )
+    ref = dense_list_segments(v, aabb, rays)
+    built = G.GridOpticalDepth(v, aabb, rays)
+    assert sum(map(len, ref)) > 50 and sum(len(k) == 0 for k in ref) > 10
+    for i, kept in enumerate(ref):
+        starts, ends = built.start[i, 1 : 1 + len(kept)], built.end[i, 1 : 1 + len(kept)]
+        assert starts.tolist() == [a for a, _ in kept] and ends.tolist() == [b for _, b in kept]
+    assert built.segments == 1 + max(map(len, ref))
 
 
 def nonzero_voxels_vertices(v):
@@ -329,7 +400,7 @@ def test_segment_cubics_are_the_trilinear_density_along_the_segment():
     u = torch.tensor([0.0, 0.2, 0.5, 0.7, 1.0], dtype=torch.float64)
     t = g.start[rows, cols][:, None] + u * (g.end - g.start)[rows, cols][:, None]
     x = rays.origins[rows][:, None] + t[..., None] * rays.directions[rows][:, None]
-    cubic = (g.coef[rows, cols][:, None, :] * u[:, None] ** torch.arange(4)).sum(-1)
+    cubic = (g.coef.dense()[rows, cols][:, None, :] * u[:, None] ** torch.arange(4)).sum(-1)
     torch.testing.assert_close(cubic, grid_sigma(v, AABB, x), rtol=1e-12, atol=1e-12)
     # density(t) at arbitrary t: the field's σ, including 0 in skipped (empty) voxels
     ts = near[:, None] + (far - near)[:, None] * torch.linspace(0, 1, 41, dtype=torch.float64)

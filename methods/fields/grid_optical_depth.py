@@ -10,11 +10,11 @@ capability from :class:`ExactGridOpticalDepth`.
 
 over the segments between consecutive grid-plane crossings (:mod:`methods.numerics.
 voxel_crossing`), of which only those in a voxel with a non-zero corner are kept (sparse:
-only the crossings from the box's entry to its exit, with a margin, are sorted, flat, by one
-radix sort over all rays, and empty space costs one midpoint test per segment there and
-nothing else); ``k`` is the last
-kept segment starting at or before ``t`` (``searchsorted``) and ``cum_k`` the sum of the kept
-segments before it. Each kept segment's cubic is read once from its voxel's 8 corners
+a first pass over the planes of blocks of 8³ voxels finds each ray's stretch through blocks
+with such a voxel; only the crossings in it are sorted, flat, by one radix sort over all
+rays, and empty space there costs one midpoint test per segment and nothing else); ``k`` is
+the last kept segment starting at or before ``t`` (``searchsorted``) and ``cum_k`` the sum of
+the kept segments before it. Each kept segment's cubic is read once from its voxel's 8 corners
 (:func:`segment_cubics`): Λ inside it is its antiderivative, σ its value, and the inverse
 (:meth:`GridOpticalDepth.invert`: ``searchsorted`` on the cumulative Λ, then the quartic
 Λ(s) = τ by safeguarded Newton with a bisection fallback) reads no grid value at all.
@@ -27,6 +27,7 @@ samples: a second, independent route to the same numbers.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import torch
 from torch import Tensor
@@ -57,6 +58,11 @@ INVERT_MAX_ITERS = 60
 # box are candidates for kept segments too, so that rounding at a box face never drops one.
 BOX_MARGIN = 1e-4
 
+# Blocks of BLOCK³ voxels: a first pass over the block planes (every BLOCK-th grid plane) finds
+# each ray's stretch through blocks with an occupied voxel, and only the grid-plane crossings
+# in it are sorted and tested (most rays cross few occupied blocks, many none).
+BLOCK = 8
+
 
 def _check_rays_t(rays: Rays, t: Tensor, name: str = "t") -> None:
     n = rays.origins.shape[0]
@@ -79,68 +85,147 @@ def nonzero_voxels(vertex_sigma: Tensor) -> Tensor:
     return voxel_mask_from_vertices(vertex_sigma.detach() > 0)
 
 
-def _box_candidates(rays: Rays, aabb: Tensor, resolution) -> tuple[Tensor, Tensor, Tensor]:
+def _box_candidates(rays: Rays, aabb: Tensor, occupied: Tensor) -> tuple[Tensor, Tensor, Tensor]:
     """The grid-plane crossings a kept segment can start or end at, flat: every crossing
     (:func:`~methods.numerics.voxel_crossing.axis_crossings`, the very values the dense
-    reference sorts) within ``BOX_MARGIN`` (relative) of the ray's stretch inside the box,
-    sorted by ray, then along it.
+    reference sorts) in the ray's stretch through occupied blocks (:func:`_occupied_stretch`,
+    widened by ``BOX_MARGIN`` against rounding at its ends), sorted by ray, then along it.
+
+    Args:
+        occupied: bool ``[Rx-1, Ry-1, Rz-1]``, the voxels a kept segment can lie in.
 
     Returns ``t`` ``[N]``, its ray ``[N]`` (non-decreasing) and each ray's last crossing
     ``[n]`` (the dense list's last entry). Being all crossings in an interval, a ray's
     candidates are a contiguous run of its dense sorted list, so consecutive candidates bound
-    the same segments the dense list has there; the margin only adds segments outside the box,
-    which the midpoint test rejects as it would in the dense list.
+    the same segments the dense list has there; the stretch holds every kept segment, and
+    its ends may add segments outside the box or in empty voxels, which the midpoint test
+    rejects as it would in the dense list.
     """
+    resolution = tuple(r + 1 for r in occupied.shape)
     parts = axis_crossings(rays, aabb, resolution)
     d = rays.directions
     n = d.shape[0]
     t_in, t_out = d.new_zeros(n), d.new_full((n,), math.inf)
+    ends = []
     for axis, s in enumerate(parts):
         # the slab of a plane-parallel axis does not bound t (outside it the test rejects all)
         parallel = d[:, axis] == 0
         f0, f1 = s[:, 0], s[:, -1]
         t_in = torch.where(parallel, t_in, torch.maximum(t_in, torch.minimum(f0, f1)))
         t_out = torch.where(parallel, t_out, torch.minimum(t_out, torch.maximum(f0, f1)))
+        ends.append(torch.maximum(f0, f1))  # a row is monotone: its largest entry is an end
+    last = torch.maximum(torch.maximum(ends[0], ends[1]), ends[2])  # ≥ 0: the origin's 0 below
     margin = BOX_MARGIN * (1.0 + t_out)  # finite: a unit direction has a non-zero component
-    s = torch.cat(parts, dim=1)
-    cand = (s >= (t_in - margin)[:, None]) & (s <= (t_out + margin)[:, None])
-    t = s.masked_select(cand)  # row-major: grouped by ray
-    ray = torch.arange(n, device=d.device).repeat_interleave(cand.sum(dim=1))
-    return _sort_within_rays(t, ray), ray, s.amax(dim=1)  # s ≥ 0: the origin's 0 is below
+    lo, hi = _occupied_stretch(parts, rays, aabb, occupied, t_in - margin, t_out + margin)
+    return *_select_sorted(parts, lo - margin, hi + margin), last
 
 
-def _sort_within_rays(t: Tensor, ray: Tensor) -> Tensor:
-    """``t`` ``[N]`` (≥ 0) sorted within each run of equal ``ray`` (non-decreasing)."""
+def _select_sorted(parts: list[Tensor], lo: Tensor, hi: Tensor) -> tuple[Tensor, Tensor]:
+    """The entries of ``parts`` (``[n, R_axis]`` each) in ``[lo, hi]`` ``[n]``, flat and sorted
+    by row, then by value: (values ``[N]``, row ``[N]``)."""
+    rows = torch.arange(lo.shape[0], device=lo.device)
+    t, ray = [], []
+    for s in parts:  # each axis's candidates flat, row-major (by ray); the sort interleaves them
+        cand = (s >= lo[:, None]) & (s <= hi[:, None])
+        t.append(s.masked_select(cand))
+        ray.append(rows.repeat_interleave(cand.sum(dim=1)))
+    return _sort_by_ray(torch.cat(t), torch.cat(ray))
+
+
+def block_mask(occupied: Tensor, block: int = BLOCK) -> Tensor:
+    """Bool ``[ceil(Vx / block), …]``: the blocks of ``block``³ voxels (the last one along an
+    axis may be thinner) with a voxel of ``occupied`` ``[Vx, Vy, Vz]`` dilated by one voxel
+    (its 26 neighbours), so that a point rounded across a block face into the next block still
+    finds the block it came from marked."""
+    grown = occupied
+    for axis in range(3):  # the 3 × 3 × 3 neighbourhood, one axis at a time
+        g = grown.movedim(axis, 0)
+        empty = torch.zeros_like(g[:1])
+        g = torch.cat([empty, g, empty])
+        grown = (g[:-2] | g[1:-1] | g[2:]).movedim(0, axis)
+    bx, by, bz = (-(-v // block) for v in occupied.shape)
+    padded = grown.new_zeros(bx * block, by * block, bz * block)
+    padded[: grown.shape[0], : grown.shape[1], : grown.shape[2]] = grown
+    return padded.view(bx, block, by, block, bz, block).any(5).any(3).any(1)
+
+
+def _occupied_stretch(
+    parts: list[Tensor], rays: Rays, aabb: Tensor, occupied: Tensor, lo: Tensor, hi: Tensor
+) -> tuple[Tensor, Tensor]:
+    """Each ray's stretch ``[start, end]`` ``[n]`` through blocks of :data:`BLOCK`³ voxels
+    that :func:`block_mask` marks, within ``[lo, hi]``; ``(inf, -inf)`` where it meets none.
+
+    The block planes are every ``BLOCK``-th grid plane and the last, so their crossings are
+    columns of ``parts`` (the same values), and a segment between consecutive ones lies in one
+    block. A kept segment lies in a segment between consecutive block crossings, in an
+    occupied voxel of that block: the block's midpoint test finds the block marked (a midpoint
+    rounded across a face lands in a voxel next to that voxel, which the dilation marks), so
+    the stretch holds every kept segment, and its ends are crossings themselves.
+    """
+    res = tuple(v + 1 for v in occupied.shape)
+    marked = block_mask(occupied, BLOCK).reshape(-1)
+    cols = [sorted(set(range(0, r, BLOCK)) | {r - 1}) for r in res]
+    coarse = [s[:, torch.tensor(c, device=s.device)] for s, c in zip(parts, cols, strict=True)]
+    t, t_ray = _select_sorted(coarse, lo, hi)
+    a, b, ray = t[:-1], t[1:], t_ray[:-1]
+    index, _ = _voxel_indices(rays, aabb, res, ray, 0.5 * (a + b))
+    blocks = tuple(-(-(r - 1) // BLOCK) for r in res)
+    flat = torch.zeros_like(a)  # block indices are exact in floats (below 2^24 blocks)
+    for i, nb in zip(index, blocks, strict=True):
+        flat = flat * nb + (i / BLOCK).floor_()
+    live = (b > a) & (ray == t_ray[1:]) & marked.index_select(0, flat.long())
+    n = lo.shape[0]
+    start = lo.new_full((n,), math.inf).scatter_reduce_(
+        0, ray, torch.where(live, a, math.inf), "amin"
+    )
+    end = lo.new_full((n,), -math.inf).scatter_reduce_(
+        0, ray, torch.where(live, b, -math.inf), "amax"
+    )
+    return start, end
+
+
+def _sort_by_ray(t: Tensor, ray: Tensor) -> tuple[Tensor, Tensor]:
+    """``t`` ``[N]`` (≥ 0) and its ``ray`` ``[N]`` sorted by ray, then by ``t``."""
     if t.dtype == torch.float32:
         # one radix sort of int64 keys (ray, bits of t): the bits of a non-negative float
         # order as the float does (t + 0.0 turns -0.0 into +0.0)
         bits = (t + 0.0).view(torch.int32).to(torch.int64)
         keys = torch.sort((ray << 32) | bits).values
-        return (keys & 0xFFFFFFFF).to(torch.int32).view(torch.float32)
+        return (keys & 0xFFFFFFFF).to(torch.int32).view(torch.float32), keys >> 32
     order = torch.argsort(t, stable=True)
-    return t[order][torch.argsort(ray[order], stable=True)]
+    order = order.index_select(0, torch.argsort(ray.index_select(0, order), stable=True))
+    return t.index_select(0, order), ray.index_select(0, order)
 
 
-def _kept_segments(
-    vertex_sigma: Tensor, aabb: Tensor, rays: Rays, ray: Tensor, a: Tensor, b: Tensor
-):
-    """Bool ``[N]``: candidate segment ``[a, b]`` (of ray ``ray``) has non-zero length and its
-    midpoint lies in the box, in a voxel with a non-zero corner; and that voxel's flat index
-    ``[N]`` (row-major over ``[Rx-1, Ry-1, Rz-1]``; meaningless where not kept). Axis by axis,
-    in the box's unit coordinates (the ray's, not the points', so one multiply-add per
-    axis)."""
+def _voxel_indices(rays: Rays, aabb: Tensor, res, ray: Tensor, t: Tensor):
+    """The voxel of points ``t`` ``[N]`` on rays ``ray`` ``[N]``, axis by axis: its index along
+    each axis (float, floored and clamped to the grid, so u = 1 belongs to the last voxel),
+    and whether the point lies in the box. In the box's unit coordinates (the ray's, not the
+    points', so one multiply-add per axis)."""
     lo, ext = aabb[0], aabb[1] - aabb[0]
     o_u, d_u = (rays.origins - lo) / ext, rays.directions / ext
-    mid = 0.5 * (a + b)
-    keep = b > a
-    flat = torch.zeros_like(mid, dtype=torch.long)
-    for axis, r in enumerate(vertex_sigma.shape):
+    inside = torch.ones_like(t, dtype=torch.bool)
+    index = []
+    for axis, r in enumerate(res):
         o_a, d_a = (x[:, axis].index_select(0, ray) for x in (o_u, d_u))
-        u = torch.addcmul(o_a, mid, d_a)
-        keep &= (u >= 0.0) & (u <= 1.0)
-        # voxel index (u = 1 belongs to the last voxel; outside points are masked above)
-        flat = flat * (r - 1) + (u * (r - 1)).floor_().clamp_(0, r - 2).long()
-    return keep & nonzero_voxels(vertex_sigma).reshape(-1).index_select(0, flat), flat
+        u = torch.addcmul(o_a, t, d_a)
+        inside &= (u >= 0.0) & (u <= 1.0)
+        index.append((u * (r - 1)).floor_().clamp_(0, r - 2))
+    return index, inside
+
+
+def _kept_segments(occupied: Tensor, aabb: Tensor, rays: Rays, ray: Tensor, a: Tensor, b: Tensor):
+    """Bool ``[N]``: candidate segment ``[a, b]`` (of ray ``ray``) has non-zero length and its
+    midpoint lies in the box, in a voxel of ``occupied`` (bool ``[Rx-1, Ry-1, Rz-1]``); and
+    that voxel's flat index ``[N]`` (row-major; meaningless where not kept)."""
+    res = tuple(v + 1 for v in occupied.shape)
+    index, inside = _voxel_indices(rays, aabb, res, ray, 0.5 * (a + b))
+    # the flat index in int32 (exact below 2^31 voxels), one conversion per axis
+    flat = torch.zeros_like(ray, dtype=torch.int32)
+    for i, r in zip(index, res, strict=True):
+        flat = flat * (r - 1) + i.to(torch.int32)
+    keep = (b > a) & inside
+    return keep & occupied.reshape(-1).index_select(0, flat), flat
 
 
 def segment_cubics(
@@ -208,14 +293,15 @@ def _segments(vertex_sigma: Tensor, aabb: Tensor, rays: Rays, sparse: bool = Tru
     """The crossing segments a ray's Λ is summed over: ``start``, ``end`` ``[n, m]`` (each
     non-decreasing) and Λ at the segment starts' cumulative ``cum`` ``[n, m + 1]``
     (``cum[:, 0] = 0``, ``cum[:, j + 1] = cum[:, j] + ∫_{start_j}^{end_j} σ``), and, sparse
-    only, each segment's cubic σ ``coef`` ``[n, m, 4]`` (:func:`segment_cubics`; None dense).
+    only, each segment's cubic σ ``coef`` (:class:`SegmentCubics`, from
+    :func:`segment_cubics`; None dense).
 
     Dense (``sparse=False``, the reference): every segment between consecutive grid-plane
     crossings, ``m = Rx + Ry + Rz``, integrated by 2-point Gauss–Legendre. Sparse: among the
-    segments between consecutive crossings near the box (:func:`_box_candidates`: the same
-    segments as the full sorted list has there), only those of non-zero length whose voxel
-    has a non-zero corner (:func:`nonzero_voxels`; a segment lies in one voxel, its midpoint
-    decides), packed to the front of each row after a
+    segments between consecutive crossings in the ray's stretch through occupied blocks
+    (:func:`_box_candidates`: the same segments as the full sorted list has there), only those
+    of non-zero length whose voxel has a non-zero corner (:func:`nonzero_voxels`; a segment
+    lies in one voxel, its midpoint decides), packed to the front of each row after a
     zero-length segment at the origin (so Λ on the empty stretch before the first one reads 0
     and the inverse keeps the smallest ``t``), and padded with zero-length segments at the
     ray's last crossing; ``m`` is 1 + the largest count over the rays. Each kept segment
@@ -235,10 +321,11 @@ def _segments(vertex_sigma: Tensor, aabb: Tensor, rays: Rays, sparse: bool = Tru
         return a, b, cum, None
     # the candidate segments (flat, by ray, then along it), the kept ones among them in the
     # same order as in the dense list, and each one's place in its packed row
-    t, ray, last = _box_candidates(rays, aabb, vertex_sigma.shape)
+    occupied = nonzero_voxels(vertex_sigma)
+    t, ray, last = _box_candidates(rays, aabb, occupied)
     n = rays.origins.shape[0]
     a, b, ray, same_ray = t[:-1], t[1:], ray[:-1], ray[:-1] == ray[1:]
-    keep, voxel = _kept_segments(vertex_sigma, aabb, rays, ray, a, b)
+    keep, voxel = _kept_segments(occupied, aabb, rays, ray, a, b)
     keep &= same_ray
     kept = keep.nonzero()[:, 0]
     rows, a_k, b_k = (x.index_select(0, kept) for x in (ray, a, b))
@@ -252,15 +339,20 @@ def _segments(vertex_sigma: Tensor, aabb: Tensor, rays: Rays, sparse: bool = Tru
     at = rows * m + pos  # flat place in [n, m]
     start.view(-1).index_copy_(0, at, a_k)
     end.view(-1).index_copy_(0, at, b_k)
-    coef_k = segment_cubics(vertex_sigma, aabb, rays, rows, voxel.index_select(0, kept), a_k, b_k)
+    voxel_k = voxel.index_select(0, kept).long()
+    coef_k = segment_cubics(vertex_sigma, aabb, rays, rows, voxel_k, a_k, b_k)
     # ∫ σ over the segment = (b - a) ∫_0^1 Σ c_p u^p du, by the very expression Λ inside a
     # segment uses (at u = 1), so that Λ at a segment's end equals the next cumulative sum
     # bit for bit (the inverse finds the flat stretch after it by comparing the two)
     seg_k = (b_k - a_k) * _cubic_antiderivative(coef_k.unbind(-1), torch.ones_like(a_k))
     seg = seg_k.new_zeros(n * m).index_copy(0, at, seg_k).view(n, m)
-    coef = coef_k.new_zeros(n * m, 4).index_copy(0, at, coef_k).view(n, m, 4)
     cum = torch.cat([seg.new_zeros(n, 1), torch.cumsum(seg, dim=1)], dim=1)
-    return start, end, cum, coef
+    # the cubics stay flat, one row per kept segment and a zero row last (the origin's and
+    # the padding's), addressed through each place's row number: no [n, m, 4] copy
+    coef = torch.cat([coef_k, coef_k.new_zeros(1, 4)])
+    rows_k = torch.arange(kept.shape[0], device=at.device)
+    slot = at.new_full((n * m,), kept.shape[0]).index_copy_(0, at, rows_k)
+    return start, end, cum, SegmentCubics(coef, slot.view(n, m))
 
 
 def _segment_of(start: Tensor, end: Tensor, t: Tensor) -> tuple[Tensor, Tensor, Tensor]:
@@ -270,12 +362,25 @@ def _segment_of(start: Tensor, end: Tensor, t: Tensor) -> tuple[Tensor, Tensor, 
     return k, torch.gather(start, 1, k), torch.gather(end, 1, k)
 
 
-def _cubic(coef: Tensor, k: Tensor) -> tuple[Tensor, ...]:
-    """The cubics ``coef`` ``[n, m, 4]`` of segments ``k`` ``[n, q]`` → (c0, c1, c2, c3)."""
-    n, m = coef.shape[:2]
-    # rows of the flattened [n·m, 4]: the values of gather along dim 1, ~3x faster
-    flat = k + torch.arange(n, device=k.device)[:, None] * m
-    return gather_rows(coef.reshape(n * m, 4), flat).unbind(-1)
+class SegmentCubics(NamedTuple):
+    """The kept segments' cubics σ(u) = Σ_p c_p u^p: ``coef`` ``[K + 1, 4]``, one row per kept
+    segment and a zero row last, and ``slot`` ``[n, m]``, the row of each place of the packed
+    ``[n, m]`` structure (the zero row for the origin's segment and the padding)."""
+
+    coef: Tensor
+    slot: Tensor
+
+    def at(self, k: Tensor) -> tuple[Tensor, ...]:
+        """The cubics of segments ``k`` ``[n, q]`` (places in each ray's row) → (c0, c1, c2,
+        c3), each ``[n, q]``."""
+        return gather_rows(self.coef, torch.gather(self.slot, 1, k)).unbind(-1)
+
+    def detach(self) -> SegmentCubics:
+        return SegmentCubics(self.coef.detach(), self.slot)
+
+    def dense(self) -> Tensor:
+        """``[n, m, 4]``: each place's cubic (zeros where no segment is kept)."""
+        return gather_rows(self.coef, self.slot)
 
 
 def _fraction(offset: Tensor, length: Tensor) -> Tensor:
@@ -338,7 +443,7 @@ class GridOpticalDepth(RayOpticalDepth):
         # Λ = cum_k + L ∫_0^u σ = cum_k + L (c0 u + c1 u²/2 + c2 u³/3 + c3 u⁴/4), u = (b - a)/L
         length = e_k - a_k
         u = _fraction(b_k - a_k, length)
-        return torch.gather(cum, 1, k) + length * _cubic_antiderivative(_cubic(coef, k), u)
+        return torch.gather(cum, 1, k) + length * _cubic_antiderivative(coef.at(k), u)
 
     @torch.no_grad()
     def density(self, t: Tensor) -> Tensor | None:
@@ -351,7 +456,7 @@ class GridOpticalDepth(RayOpticalDepth):
         k, a_k, e_k = _segment_of(self.start.detach(), self.end.detach(), t)
         length = e_k - a_k
         u = _fraction(t - a_k, length)
-        c0, c1, c2, c3 = _cubic(self.coef.detach(), k)
+        c0, c1, c2, c3 = self.coef.detach().at(k)
         sigma = c0 + u * (c1 + u * (c2 + u * c3))
         return torch.where((t >= a_k) & (t <= e_k) & (length > 0), sigma, torch.zeros_like(sigma))
 
@@ -383,7 +488,7 @@ class GridOpticalDepth(RayOpticalDepth):
         length = b - a
         dtype, device = start.dtype, start.device
         if coef is not None:  # sparse: the segment's cubic σ(a + u L), u in [0, 1]
-            c = _cubic(coef, j)
+            c = coef.at(j)
         else:  # dense reference: the cubic from 4 interior samples (Lagrange → monomials)
             nodes = torch.tensor(CUBIC_NODES, dtype=dtype, device=device)
             vander = nodes[:, None] ** torch.arange(4, dtype=dtype, device=device)
@@ -528,11 +633,14 @@ def simpson_optical_depth(
 
 
 __all__ = [
+    "BLOCK",
     "CUBIC_NODES",
     "ExactGridOpticalDepth",
     "GridOpticalDepth",
     "INVERT_MAX_ITERS",
     "INVERT_TOL",
+    "SegmentCubics",
+    "block_mask",
     "grid_optical_depth",
     "invert_grid_optical_depth",
     "nonzero_voxels",

@@ -454,3 +454,31 @@ def test_newton_drops_converged_elements_without_changing_any():
         assert fast.shape == u0.shape and torch.equal(fast, u)
         f = fast * (p[0] + fast * (p[1] + fast * (p[2] + fast * p[3]))) - target
         assert bool((f.abs() <= tol).all())
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_with_density_is_lambda_and_density_from_one_lookup(dtype):
+    """with_density(t) returns exactly what __call__ and density return, Λ's gradient
+    included, at t before the origin, on segment ends, in empty stretches and past the box."""
+    from nvsbench.methods.fields.grid_optical_depth import GridOpticalDepth
+
+    r = random_rays(24, seed=29)
+    inside = torch.tensor([[-0.375, 0.03, -0.544]], dtype=torch.float64).expand(3, 3)
+    d = torch.tensor([[1.0, 0.0, 0.0], [0.0, -0.6, 0.8], [-0.48, 0.6, 0.64]], dtype=torch.float64)
+    rays = Rays(torch.cat([r.origins, inside]).to(dtype), torch.cat([r.directions, d]).to(dtype))
+    aabb = AABB.to(dtype)
+    near, far, _ = ray_aabb(rays.origins, rays.directions, aabb)
+    near = near.clamp_min(0.0)
+    base = zeroed_blocks(random_vertex_sigma((9, 9, 9), seed=8, floor=0.05)).to(dtype)
+    out = []
+    for shared in (True, False):
+        v = base.clone().requires_grad_()
+        g = GridOpticalDepth(v, aabb, rays)
+        frac = torch.linspace(-0.2, 1.2, 29, dtype=dtype)
+        t = near[:, None] + (far - near)[:, None] * frac
+        t = torch.cat([t, -t[:, :2], g.start[:, 1:4], g.end[:, 1:4]], dim=1)
+        lam, sigma = g.with_density(t) if shared else (g(t), g.density(t))
+        (grad,) = torch.autograd.grad(lam.sum(), v)
+        out.append((lam.detach(), sigma, grad))
+    assert all(torch.equal(a, b) for a, b in zip(*out, strict=True))
+    assert float((out[0][1] == 0).float().mean()) > 0.2 and float(out[0][1].max()) > 0

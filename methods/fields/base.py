@@ -148,6 +148,11 @@ class RayOpticalDepth(ABC):
         gradient: a structure that answers here saves one density evaluation per sample."""
         return None
 
+    def with_density(self, t: Tensor) -> tuple[Tensor, Tensor | None]:
+        """``(self(t), self.density(t))``: what the implicit-function gradient needs at the
+        samples; a structure may answer both from one lookup."""
+        return self(t), self.density(t)
+
     def invert(self, tau: Tensor, near: Tensor, far: Tensor) -> Tensor:
         """``t`` ``[n_rays, m]`` in ``[near, far]`` with Λ(t) - Λ(near) = τ (no gradient;
         the generalised inverse of :mod:`methods.numerics.bisection` on flat stretches).

@@ -460,6 +460,27 @@ class GridOpticalDepth(RayOpticalDepth):
         sigma = c0 + u * (c1 + u * (c2 + u * c3))
         return torch.where((t >= a_k) & (t <= e_k) & (length > 0), sigma, torch.zeros_like(sigma))
 
+    def with_density(self, t: Tensor) -> tuple[Tensor, Tensor | None]:
+        """``(Λ(t), σ(t))`` as :meth:`__call__` and :meth:`density` give them, from one segment
+        lookup and one read of the cubics (σ without gradient)."""
+        _check_rays_t(self.rays, t)
+        if self.coef is None:
+            return self(t), None
+        clamped = t.clamp_min(0.0)
+        k, a_k, e_k = _segment_of(self.start, self.end, clamped)
+        length = e_k - a_k
+        c = self.coef.at(k)
+        u = _fraction(torch.minimum(e_k, clamped) - a_k, length)
+        lam = torch.gather(self.cum, 1, k) + length * _cubic_antiderivative(c, u)
+        with torch.no_grad():
+            # at t < 0 the segment differs from density's, but both give σ = 0 there
+            t = t.detach()
+            c0, c1, c2, c3 = (ci.detach() for ci in c)
+            u = _fraction(t - a_k, length)
+            sigma = c0 + u * (c1 + u * (c2 + u * c3))
+            inside = (t >= a_k) & (t <= e_k) & (length > 0)
+            return lam, torch.where(inside, sigma, torch.zeros_like(sigma))
+
     @torch.no_grad()
     def invert(self, tau: Tensor, near: Tensor, far: Tensor) -> Tensor:
         """The ``t`` in ``[near, far]`` with Λ(t) - Λ(near) = τ (the integrators' convention).

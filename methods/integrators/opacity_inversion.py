@@ -176,15 +176,18 @@ class OpacitySource:
         by the caller)."""
         raise NotImplementedError
 
+    def lam_and_sigma(self, t: Tensor) -> tuple[Tensor, Tensor]:
+        """``(self.lam(t), self.sigma(t))``, what the IFT gradient reads at the samples."""
+        return self.lam(t), self.sigma(t)
+
     def place(self, frac: Tensor) -> Tensor:
         """Differentiable samples t = O^{-1}(frac·y_max) ``[n_rays, m]``."""
         tau = levels_to_tau(frac, self.lam_far)
         t0 = self.invert(tau.detach())
         if not _needs_grad(self.field, tau):
             return t0
-        return attach_ift_gradient(
-            t0, self.lam(t0.detach()), tau, self.sigma(t0), floor=self.sigma_floor
-        )
+        lam, sigma = self.lam_and_sigma(t0.detach())
+        return attach_ift_gradient(t0, lam, tau, sigma, floor=self.sigma_floor)
 
 
 class ExactOpacity(OpacitySource):
@@ -214,12 +217,21 @@ class ExactOpacity(OpacitySource):
 
     def sigma(self, t: Tensor) -> Tensor:
         with torch.no_grad():
-            sigma = self.along.density(t)  # the structure's own σ, where it holds one
-            if sigma is not None:
-                return sigma
+            return self._field_sigma(t, self.along.density(t))
+
+    def _field_sigma(self, t: Tensor, sigma: Tensor | None) -> Tensor:
+        """``sigma``, the structure's own σ at ``t``, where it holds one; else the field's."""
+        if sigma is not None:
+            return sigma
+        with torch.no_grad():
             s = query_field(self.field, self.rays, t, color=False)
-            self.density_evals += s.density_evals
-            return s.sigma
+        self.density_evals += s.density_evals
+        return s.sigma
+
+    def lam_and_sigma(self, t: Tensor) -> tuple[Tensor, Tensor]:
+        self.optical_depth_calls += 1
+        lam, sigma = self.along.with_density(t)
+        return lam - self.lam_near[:, None], self._field_sigma(t, sigma)
 
     def sigma_with_graph(self, t: Tensor, field_sigma: Tensor) -> Tensor:
         return field_sigma  # Λ is the exact integral of the field's own σ

@@ -52,6 +52,10 @@ def test_psnr_textbook_value_and_first_reach(peer):
     assert peer.first_reach(curve, "p", 30.0) is None
     steps = peer.eval_steps(3000, 8)
     assert steps[-1] == 3000 and steps == sorted(set(steps)) and steps[0] >= 1
+    more = peer.eval_steps(3000, 8, peer.parse_steps("600:700:50,999,5000"))
+    assert set(more) - set(steps) == {600, 650, 700, 999}  # 5000 is past the last step
+    with pytest.raises(ValueError):
+        peer.parse_steps("600:700:0")
 
 
 def test_command_line_errors_are_one_line(tmp_path):

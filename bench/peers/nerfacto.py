@@ -16,9 +16,11 @@ It runs in its own virtual environment, because nerfstudio pins its own torch::
 
 It trains nerfacto's own training loop (its callbacks and optimisers, one ``train_iteration``
 per step) and, off the training clock, renders the test views at the evaluation steps
-(``--eval-views`` of them at the intermediate ones, all at the last). It
-prints a table (step, training seconds, rays/s, test PSNR) and writes it as JSON, with the
-training seconds at which the test PSNR first reached ``--target`` (25 dB by default).
+(geometrically spaced, plus any ``--eval-at``; ``--eval-views`` of the test views at the
+intermediate ones, all at the last and wherever those first views reach the target). It
+prints a table (step, training seconds, rays/s, test PSNR, views scored) and writes it as
+JSON, with the training seconds at which the PSNR over all test views first reached
+``--target`` (25 dB by default).
 
 The settings are nerfacto's, with the changes its documentation gives for Blender scenes
 (white background, no scene contraction, uniform initial proposal sampling, fixed near/far, no
@@ -85,12 +87,27 @@ def first_reach(curve: list[dict], key: str, target: float) -> float | None:
     return None
 
 
-def eval_steps(total: int, points: int) -> list[int]:
-    """``points`` evaluation steps spaced geometrically up to ``total`` (the last included)."""
+def eval_steps(total: int, points: int, extra=()) -> list[int]:
+    """``points`` evaluation steps spaced geometrically up to ``total`` (the last included),
+    and the steps ``extra`` (those up to ``total``)."""
     if total < 1 or points < 1:
         raise ValueError(f"steps and eval points must be >= 1, got {total}, {points}")
     raw = np.geomspace(min(50, total), total, points)
-    return sorted({int(round(s)) for s in raw} | {total})
+    return sorted({int(round(s)) for s in raw} | {total} | {e for e in extra if 1 <= e <= total})
+
+
+def parse_steps(text: str) -> list[int]:
+    """``"600,650,700"`` or ``"600:800:25"`` (start:stop:step, stop included) → steps."""
+    out = []
+    for part in text.split(","):
+        if ":" in part:
+            a, b, c = (int(x) for x in part.split(":"))
+            if c < 1:
+                raise ValueError(f"a step range's step must be >= 1, got {part!r}")
+            out += list(range(a, b + 1, c))
+        elif part.strip():
+            out.append(int(part))
+    return out
 
 
 def build_config(data: Path, work: Path, steps: int, near: float, far: float, scale: str):
@@ -186,11 +203,14 @@ def run(args) -> dict:
     trainer = config.setup(local_rank=0, world_size=1)
     trainer.setup()
     rays_per_batch = trainer.pipeline.datamanager.get_train_rays_per_batch()
-    evals = set(eval_steps(args.steps, args.eval_points))
+    evals = set(eval_steps(args.steps, args.eval_points, args.eval_at))
     n_all = cameras.size
     n_some = n_all if args.eval_views is None else min(args.eval_views, n_all)
     curve, train_s = [], 0.0
-    print(f"{'step':>6} {'train s':>9} {'rays/s':>8} {'PSNR views':>10} {'PSNR pixels':>11}")
+    print(
+        f"{'step':>6} {'train s':>9} {'rays/s':>8} {'PSNR views':>10} {'PSNR pixels':>11} "
+        f"{'views':>5}"
+    )
     before = TrainingCallbackLocation.BEFORE_TRAIN_ITERATION
     after = TrainingCallbackLocation.AFTER_TRAIN_ITERATION
     for step in range(args.steps):  # Trainer.train's loop, without its viewer and writers
@@ -215,12 +235,18 @@ def run(args) -> dict:
                 "rays_per_s": (step + 1) * rays_per_batch / train_s,
                 "test_views": n,
                 **scores(render_views(trainer.pipeline, cameras, n), gts[:n]),
-                "eval_s": time.perf_counter() - t1,
             }
+            if n < n_all and row["psnr_all_pixels"] >= args.target:
+                # the first views reach the target: score all of them, so that the time to
+                # the target is read on the whole test split
+                every = render_views(trainer.pipeline, cameras, n_all)
+                row.update(test_views=n_all, **scores(every, gts))
+            row["eval_s"] = time.perf_counter() - t1
             curve.append(row)
             print(
                 f"{row['step']:6d} {row['train_s']:9.1f} {row['rays_per_s']:8.0f} "
-                f"{row['psnr_mean_over_views']:10.2f} {row['psnr_all_pixels']:11.2f}",
+                f"{row['psnr_mean_over_views']:10.2f} {row['psnr_all_pixels']:11.2f} "
+                f"{row['test_views']:5d}",
                 flush=True,
             )
             if last or (args.stop_at_target and row["psnr_all_pixels"] >= args.target):
@@ -269,6 +295,11 @@ def parse(argv):
         "evaluation always scores all)",
     )
     ap.add_argument(
+        "--eval-at",
+        default="",
+        help="more evaluation steps: '600,650' or start:stop:step ranges, e.g. '600:900:25'",
+    )
+    ap.add_argument(
         "--max-train-s", type=float, default=None, help="stop after this many training seconds"
     )
     ap.add_argument("--target", type=float, default=25.0, help="test PSNR (dB) to time")
@@ -279,6 +310,10 @@ def parse(argv):
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args(argv)
+    try:
+        a.eval_at = parse_steps(a.eval_at)
+    except ValueError as e:
+        ap.error(f"--eval-at {a.eval_at!r}: {e}; give steps like 600,650 or 600:900:25")
     for name in ("transforms_train.json", "transforms_test.json"):
         if not (a.data / name).is_file():
             ap.error(f"--data {a.data}: no {name}; give a Blender-format dataset folder")

@@ -33,8 +33,13 @@ def voxel_mask_from_vertices(vertex_mask: Tensor) -> Tensor:
 def vertex_mask_from_voxels(voxel_mask: Tensor) -> Tensor:
     """Bool ``[Rx-1, Ry-1, Rz-1]`` voxel mask → bool ``[Rx, Ry, Rz]``: vertices of any occupied
     voxel (the inverse direction of :func:`voxel_mask_from_vertices`, a dilation)."""
-    v = voxel_mask.to(torch.float32)[None, None]
-    return F.max_pool3d(F.pad(v, (1, 1, 1, 1, 1, 1)), kernel_size=2, stride=1)[0, 0] > 0
+    v = voxel_mask.bool()
+    for axis in range(3):  # any over the (up to) 2 × 2 × 2 voxels around a vertex, axis by axis
+        v = v.movedim(axis, 0)
+        empty = torch.zeros_like(v[:1])
+        v = torch.cat([empty, v, empty])
+        v = (v[:-1] | v[1:]).movedim(0, axis)
+    return v
 
 
 def dilate_vertex_mask(vertex_mask: Tensor, voxels: int = 1) -> Tensor:

@@ -32,7 +32,10 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
-from nvsbench.methods.encodings.vertex_mask import voxel_mask_from_vertices
+from nvsbench.methods.encodings.vertex_mask import (
+    vertex_mask_from_voxels,
+    voxel_mask_from_vertices,
+)
 from nvsbench.methods.fields.base import RayOpticalDepth
 from nvsbench.methods.numerics.interpolation import gather_rows, inside_unit_box, trilinear
 from nvsbench.methods.numerics.voxel_crossing import (
@@ -137,12 +140,8 @@ def block_mask(occupied: Tensor, block: int = BLOCK) -> Tensor:
     axis may be thinner) with a voxel of ``occupied`` ``[Vx, Vy, Vz]`` dilated by one voxel
     (its 26 neighbours), so that a point rounded across a block face into the next block still
     finds the block it came from marked."""
-    grown = occupied
-    for axis in range(3):  # the 3 × 3 × 3 neighbourhood, one axis at a time
-        g = grown.movedim(axis, 0)
-        empty = torch.zeros_like(g[:1])
-        g = torch.cat([empty, g, empty])
-        grown = (g[:-2] | g[1:-1] | g[2:]).movedim(0, axis)
+    # the voxels sharing a vertex with an occupied one: its 3 × 3 × 3 neighbourhood
+    grown = voxel_mask_from_vertices(vertex_mask_from_voxels(occupied))
     bx, by, bz = (-(-v // block) for v in occupied.shape)
     padded = grown.new_zeros(bx * block, by * block, bz * block)
     padded[: grown.shape[0], : grown.shape[1], : grown.shape[2]] = grown
@@ -383,6 +382,24 @@ class SegmentCubics(NamedTuple):
         return gather_rows(self.coef, self.slot)
 
 
+def _lam_in_segment(cum: Tensor, k: Tensor, a_k: Tensor, e_k: Tensor, c, t: Tensor) -> Tensor:
+    """Λ(t) in segment ``k`` = ``[a_k, e_k]`` with cubic ``c`` (t ≥ a_k): cum_k + L ∫_0^u σ =
+    cum_k + L (c0 u + c1 u²/2 + c2 u³/3 + c3 u⁴/4), u = (min(t, e_k) - a_k) / L (σ ≡ 0 past the
+    segment's end up to the next one)."""
+    length = e_k - a_k
+    u = _fraction(torch.minimum(e_k, t) - a_k, length)
+    return torch.gather(cum, 1, k) + length * _cubic_antiderivative(c, u)
+
+
+def _sigma_in_segment(a_k: Tensor, e_k: Tensor, c, t: Tensor) -> Tensor:
+    """σ(t) from segment ``[a_k, e_k]``'s cubic ``c``, 0 outside it (or where it is empty)."""
+    length = e_k - a_k
+    u = _fraction(t - a_k, length)
+    c0, c1, c2, c3 = c
+    sigma = c0 + u * (c1 + u * (c2 + u * c3))
+    return torch.where((t >= a_k) & (t <= e_k) & (length > 0), sigma, torch.zeros_like(sigma))
+
+
 def _fraction(offset: Tensor, length: Tensor) -> Tensor:
     """``offset / length``, 0 on zero-length segments (where ``offset`` is 0 too)."""
     return offset / torch.where(length > 0, length, torch.ones_like(length))
@@ -436,14 +453,11 @@ class GridOpticalDepth(RayOpticalDepth):
         # The last segment starting at or before t (segment 0 starts at the origin); past its
         # end σ ≡ 0 up to the next one, so the partial integral stops at the end.
         k, a_k, e_k = _segment_of(start, end, t)
-        b_k = torch.minimum(e_k, t)
         if coef is None:  # dense reference: Gauss–Legendre on [a_k, min(t, end_k)]
             o, d = self.rays.origins[:, None, :], self.rays.directions[:, None, :]
+            b_k = torch.minimum(e_k, t)
             return torch.gather(cum, 1, k) + gl2_integral(vertex_sigma, self.aabb, o, d, a_k, b_k)
-        # Λ = cum_k + L ∫_0^u σ = cum_k + L (c0 u + c1 u²/2 + c2 u³/3 + c3 u⁴/4), u = (b - a)/L
-        length = e_k - a_k
-        u = _fraction(b_k - a_k, length)
-        return torch.gather(cum, 1, k) + length * _cubic_antiderivative(coef.at(k), u)
+        return _lam_in_segment(cum, k, a_k, e_k, coef.at(k), t)
 
     @torch.no_grad()
     def density(self, t: Tensor) -> Tensor | None:
@@ -454,11 +468,7 @@ class GridOpticalDepth(RayOpticalDepth):
             return None
         t = t.detach()
         k, a_k, e_k = _segment_of(self.start.detach(), self.end.detach(), t)
-        length = e_k - a_k
-        u = _fraction(t - a_k, length)
-        c0, c1, c2, c3 = self.coef.detach().at(k)
-        sigma = c0 + u * (c1 + u * (c2 + u * c3))
-        return torch.where((t >= a_k) & (t <= e_k) & (length > 0), sigma, torch.zeros_like(sigma))
+        return _sigma_in_segment(a_k, e_k, self.coef.detach().at(k), t)
 
     def with_density(self, t: Tensor) -> tuple[Tensor, Tensor | None]:
         """``(Λ(t), σ(t))`` as :meth:`__call__` and :meth:`density` give them, from one segment
@@ -468,18 +478,12 @@ class GridOpticalDepth(RayOpticalDepth):
             return self(t), None
         clamped = t.clamp_min(0.0)
         k, a_k, e_k = _segment_of(self.start, self.end, clamped)
-        length = e_k - a_k
         c = self.coef.at(k)
-        u = _fraction(torch.minimum(e_k, clamped) - a_k, length)
-        lam = torch.gather(self.cum, 1, k) + length * _cubic_antiderivative(c, u)
+        lam = _lam_in_segment(self.cum, k, a_k, e_k, c, clamped)
         with torch.no_grad():
             # at t < 0 the segment differs from density's, but both give σ = 0 there
-            t = t.detach()
-            c0, c1, c2, c3 = (ci.detach() for ci in c)
-            u = _fraction(t - a_k, length)
-            sigma = c0 + u * (c1 + u * (c2 + u * c3))
-            inside = (t >= a_k) & (t <= e_k) & (length > 0)
-            return lam, torch.where(inside, sigma, torch.zeros_like(sigma))
+            c = tuple(ci.detach() for ci in c)
+            return lam, _sigma_in_segment(a_k, e_k, c, t.detach())
 
     @torch.no_grad()
     def invert(self, tau: Tensor, near: Tensor, far: Tensor) -> Tensor:

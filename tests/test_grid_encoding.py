@@ -163,6 +163,39 @@ def test_gather_interpolate_gradcheck():
     assert torch.autograd.gradcheck(fn, (flat, u))
 
 
+def test_corner_weights_gradient_is_autograds_to_the_bit():
+    """The trilinear weights' hand-written backward (points that carry a gradient) passes
+    gradcheck and gives, to the bit, what autograd gives for the broadcast products it
+    replaces, in float32 and float64, for points inside, on the faces of and outside the
+    grid."""
+    from nvsbench.methods.numerics.interpolation import corner_indices_weights
+
+    def plain(u, res):  # the broadcast products, differentiated by autograd
+        scale = u.new_tensor([r - 1 for r in res])
+        p = u.clamp(0.0, 1.0) * scale
+        f = p - torch.minimum(p.floor(), scale - 1.0)
+        wl = torch.stack([1.0 - f, f], dim=-1)
+        w = wl[:, 0, :, None, None] * wl[:, 1, None, :, None] * wl[:, 2, None, None, :]
+        return w.reshape(-1, 8)
+
+    g = torch.Generator().manual_seed(12)
+    res = (9, 5, 17)
+    for dtype in (torch.float32, torch.float64):
+        for n in (1, 7, 300, 20000):
+            u = (torch.rand(n, 3, generator=g, dtype=torch.float64) * 1.2 - 0.1).to(dtype)
+            u[::5, 1] = 0.25  # on a grid plane
+            scale = torch.exp(3 * torch.randn(n, 8, generator=g, dtype=torch.float64))
+            grad = (torch.randn(n, 8, generator=g, dtype=torch.float64) * scale).to(dtype)
+            got, want = (u.clone().requires_grad_(), u.clone().requires_grad_())
+            _, w = corner_indices_weights(got, res)
+            assert torch.equal(w, plain(want, res))
+            (g_got,) = torch.autograd.grad(w, got, grad)
+            (g_want,) = torch.autograd.grad(plain(want, res), want, grad)
+            assert torch.equal(g_got, g_want), (dtype, n)
+    u = (0.05 + 0.9 * torch.rand(6, 3, dtype=torch.float64, generator=g)).requires_grad_(True)
+    assert torch.autograd.gradcheck(lambda x: corner_indices_weights(x, res)[1], (u,))
+
+
 def test_vertex_mask_occupied_matches_lookup_and_upsample():
     from nvsbench.methods.encodings.vertex_mask import VertexMask
 

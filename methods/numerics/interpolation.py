@@ -85,9 +85,43 @@ def corner_indices_weights(u: Tensor, resolution) -> tuple[Tensor, Tensor]:
     offsets = torch.tensor(
         [(dx * ry + dy) * rz + dz for dx, dy, dz in CORNERS], device=u.device, dtype=torch.long
     )
-    wl = torch.stack([1.0 - f, f], dim=-1)  # [n, 3, 2]: weight of the lower / upper vertex
-    w = wl[:, 0, :, None, None] * wl[:, 1, None, :, None] * wl[:, 2, None, None, :]
-    return base[:, None] + offsets, w.reshape(-1, 8)
+    return base[:, None] + offsets, _CornerWeights.apply(f)
+
+
+class _CornerWeights(torch.autograd.Function):
+    """Trilinear weights ``w [n, 8]`` = x_i y_j z_k of the 8 corners from the fractional
+    position ``f [n, 3]`` in the voxel, (x0, x1) = (1 - f_x, f_x) and so on.
+
+    The backward (it runs when the points carry a gradient, e.g. opacity-inversion samples) is
+    autograd's own arithmetic for the broadcast products written out on contiguous
+    ``[n]`` columns: the same products, and the same sums in the same order (the 4-term one
+    over (i, j) in autograd's order, left to right; the others have 2 terms), so the same
+    gradient to the bit, without the broadcast reductions over ``[n, 2, 2, 2]``."""
+
+    @staticmethod
+    def forward(ctx, f: Tensor) -> Tensor:
+        wl = torch.stack([1.0 - f, f], dim=-1)  # [n, 3, 2]: weight of the lower / upper vertex
+        ctx.save_for_backward(wl)
+        w = wl[:, 0, :, None, None] * wl[:, 1, None, :, None] * wl[:, 2, None, None, :]
+        return w.reshape(-1, 8)
+
+    @staticmethod
+    def backward(ctx, grad: Tensor) -> Tensor:
+        (wl,) = ctx.saved_tensors
+        x0, x1, y0, y1, z0, z1 = wl.reshape(-1, 6).t().contiguous()
+        g = grad.t().contiguous()  # g[4 i + 2 j + k]: the corner (i, j, k)
+        x, y = (x0, x1), (y0, y1)
+        a = [[x[i] * y[j] for j in (0, 1)] for i in (0, 1)]  # the forward's x_i y_j
+        # w = (x_i y_j) z_k: the gradient of x_i y_j, and of z_k (sum over i, j in order)
+        ga = [[g[4 * i + 2 * j] * z0 + g[4 * i + 2 * j + 1] * z1 for j in (0, 1)] for i in (0, 1)]
+        gz = [
+            g[k] * a[0][0] + g[2 + k] * a[0][1] + g[4 + k] * a[1][0] + g[6 + k] * a[1][1]
+            for k in (0, 1)
+        ]
+        gx = [ga[i][0] * y0 + ga[i][1] * y1 for i in (0, 1)]
+        gy = [ga[0][j] * x0 + ga[1][j] * x1 for j in (0, 1)]
+        # (x0, x1) = (1 - f_x, f_x): ∂/∂f_x = gx1 - gx0
+        return torch.stack([gx[1] - gx[0], gy[1] - gy[0], gz[1] - gz[0]], -1)
 
 
 def gather_rows(flat: Tensor, idx: Tensor) -> Tensor:

@@ -270,7 +270,7 @@ def test_sparse_build_keeps_the_dense_lists_segments(dtype):
     assert built.segments == 1 + max(map(len, ref))
 
 
-def test_radix_sort_by_ray_matches_a_stable_sort():
+def test_key_sort_by_ray_matches_a_stable_sort():
     """float32 t sorted by ray, then t, by int64 (ray, bits) keys, -0.0 included, equals the
     comparison sort used for other dtypes, rays included (the input is not grouped by ray)."""
     from nvsbench.methods.fields.grid_optical_depth import _sort_by_ray
@@ -412,6 +412,48 @@ def test_segment_cubics_are_the_trilinear_density_along_the_segment():
     (dlam,) = torch.autograd.grad(g(tt).sum(), tt)
     torch.testing.assert_close(dlam, g.density(tt.detach()), rtol=1e-10, atol=1e-12)
     assert GridOpticalDepth(v, AABB, rays, sparse=False).density(ts) is None
+
+
+def test_segment_cubic_gradient_is_autograds_to_the_bit():
+    """The segments' cubics from their 8 corner values have a hand-written backward: it
+    passes gradcheck and equals, to the bit, autograd's gradient of the same interpolation
+    written with tensor slices (float32 and float64)."""
+    from nvsbench.methods.fields.grid_optical_depth import _CornerCubic
+
+    def plain(v, xa, xs, ya, ys, za, zs):  # x, then y, then z, on [k, 8] slices
+        diff = v[:, 4:] - v[:, :4]
+        e0, e1 = v[:, :4] + diff * xa[:, None], diff * xs[:, None]
+        a0, a1, d0, d1 = e0[:, :2], e1[:, :2], e0[:, 2:] - e0[:, :2], e1[:, 2:] - e1[:, :2]
+        g0 = a0 + d0 * ya[:, None]
+        g1 = a1 + d0 * ys[:, None] + d1 * ya[:, None]
+        g2 = d1 * ys[:, None]
+        h0, h1, h2 = g0[:, 1] - g0[:, 0], g1[:, 1] - g1[:, 0], g2[:, 1] - g2[:, 0]
+        return torch.stack(
+            [
+                g0[:, 0] + h0 * za,
+                g1[:, 0] + h0 * zs + h1 * za,
+                g2[:, 0] + h1 * zs + h2 * za,
+                h2 * zs,
+            ],
+            -1,
+        )
+
+    g = torch.Generator().manual_seed(31)
+    for dtype in (torch.float32, torch.float64):
+        for k in (1, 9, 5000):
+            v = torch.rand(k, 8, generator=g, dtype=torch.float64).to(dtype)
+            v[::3, :4] = 0.0  # a face of zeros
+            coords = [torch.rand(k, generator=g, dtype=torch.float64).to(dtype) for _ in range(6)]
+            grad = torch.randn(k, 4, generator=g, dtype=torch.float64).to(dtype)
+            got, want = v.clone().requires_grad_(), v.clone().requires_grad_()
+            out = _CornerCubic.apply(got, *coords)
+            assert torch.equal(out, plain(want, *coords))
+            (g_got,) = torch.autograd.grad(out, got, grad)
+            (g_want,) = torch.autograd.grad(plain(want, *coords), want, grad)
+            assert torch.equal(g_got, g_want), (dtype, k)
+    v = torch.rand(4, 8, generator=g, dtype=torch.float64).requires_grad_(True)
+    coords = [torch.rand(4, generator=g, dtype=torch.float64) for _ in range(6)]
+    assert torch.autograd.gradcheck(lambda x: _CornerCubic.apply(x, *coords), (v,))
 
 
 def test_newton_drops_converged_elements_without_changing_any():

@@ -11,11 +11,11 @@ capability from :class:`ExactGridOpticalDepth`.
 over the segments between consecutive grid-plane crossings (:mod:`methods.numerics.
 voxel_crossing`), of which only those in a voxel with a non-zero corner are kept (sparse:
 a first pass over the planes of blocks of 8³ voxels finds each ray's stretch through blocks
-with such a voxel; only the crossings in it are sorted, flat, by one radix sort over all
-rays, and empty space there costs one midpoint test per segment and nothing else); ``k`` is
-the last kept segment starting at or before ``t`` (``searchsorted``) and ``cum_k`` the sum of
-the kept segments before it. Each kept segment's cubic is read once from its voxel's 8 corners
-(:func:`segment_cubics`): Λ inside it is its antiderivative, σ its value, and the inverse
+with such a voxel; only the crossings in it are sorted, flat, by one sort of integer keys
+over all rays, and empty space there costs one midpoint test per segment and nothing else);
+``k`` is the last kept segment starting at or before ``t`` (``searchsorted``) and ``cum_k`` the
+sum of the kept segments before it. Each kept segment's cubic is read once from its voxel's 8
+corners (:func:`segment_cubics`): Λ inside it is its antiderivative, σ its value, and the inverse
 (:meth:`GridOpticalDepth.invert`: ``searchsorted`` on the cumulative Λ, then the quartic
 Λ(s) = τ by safeguarded Newton with a bisection fallback) reads no grid value at all.
 
@@ -29,13 +29,11 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
+import numpy as np
 import torch
 from torch import Tensor
 
-from nvsbench.methods.encodings.vertex_mask import (
-    vertex_mask_from_voxels,
-    voxel_mask_from_vertices,
-)
+from nvsbench.methods.encodings.vertex_mask import voxel_mask_from_vertices
 from nvsbench.methods.fields.base import RayOpticalDepth
 from nvsbench.methods.numerics.interpolation import gather_rows, inside_unit_box, trilinear
 from nvsbench.methods.numerics.voxel_crossing import (
@@ -139,13 +137,22 @@ def block_mask(occupied: Tensor, block: int = BLOCK) -> Tensor:
     """Bool ``[ceil(Vx / block), …]``: the blocks of ``block``³ voxels (the last one along an
     axis may be thinner) with a voxel of ``occupied`` ``[Vx, Vy, Vz]`` dilated by one voxel
     (its 26 neighbours), so that a point rounded across a block face into the next block still
-    finds the block it came from marked."""
-    # the voxels sharing a vertex with an occupied one: its 3 × 3 × 3 neighbourhood
-    grown = voxel_mask_from_vertices(vertex_mask_from_voxels(occupied))
-    bx, by, bz = (-(-v // block) for v in occupied.shape)
-    padded = grown.new_zeros(bx * block, by * block, bz * block)
-    padded[: grown.shape[0], : grown.shape[1], : grown.shape[2]] = grown
-    return padded.view(bx, block, by, block, bz, block).any(5).any(3).any(1)
+    finds the block it came from marked.
+
+    The dilated block of voxels is a box, ``[block·b - 1, block·b + block]`` along each axis,
+    so "any occupied voxel in it" reduces one axis at a time."""
+    m = occupied.bool()
+    for axis in range(3):
+        m = m.movedim(axis, 0)
+        v, nb = m.shape[0], -(-m.shape[0] // block)
+        # one empty voxel before, and after up to a whole number of blocks plus one
+        pad = m.new_zeros(1, *m.shape[1:])
+        padded = torch.cat([pad, m, m.new_zeros(block * nb - v + 1, *m.shape[1:])])
+        own = padded[1 : 1 + block * nb].reshape(nb, block, *m.shape[1:]).any(1)
+        before = padded[0 : block * nb : block]  # voxel block·b - 1
+        after = padded[block + 1 :: block]  # voxel block·b + block
+        m = (own | before | after).movedim(0, axis)
+    return m
 
 
 def _occupied_stretch(
@@ -164,7 +171,10 @@ def _occupied_stretch(
     res = tuple(v + 1 for v in occupied.shape)
     marked = block_mask(occupied, BLOCK).reshape(-1)
     cols = [sorted(set(range(0, r, BLOCK)) | {r - 1}) for r in res]
-    coarse = [s[:, torch.tensor(c, device=s.device)] for s, c in zip(parts, cols, strict=True)]
+    coarse = [
+        s.index_select(1, torch.tensor(c, device=s.device))
+        for s, c in zip(parts, cols, strict=True)
+    ]
     t, t_ray = _select_sorted(coarse, lo, hi)
     a, b, ray = t[:-1], t[1:], t_ray[:-1]
     index, _ = _voxel_indices(rays, aabb, res, ray, 0.5 * (a + b))
@@ -186,14 +196,26 @@ def _occupied_stretch(
 def _sort_by_ray(t: Tensor, ray: Tensor) -> tuple[Tensor, Tensor]:
     """``t`` ``[N]`` (≥ 0) and its ``ray`` ``[N]`` sorted by ray, then by ``t``."""
     if t.dtype == torch.float32:
-        # one radix sort of int64 keys (ray, bits of t): the bits of a non-negative float
-        # order as the float does (t + 0.0 turns -0.0 into +0.0)
-        bits = (t + 0.0).view(torch.int32).to(torch.int64)
-        keys = torch.sort((ray << 32) | bits).values
+        # one sort of int64 keys (ray, bits of t): the bits of a non-negative float order as
+        # the float does (t + 0.0 turns -0.0 into +0.0). Only the sorted keys are needed: on
+        # the CPU numpy's sort gives them about 2x faster than torch.sort, which also
+        # computes the permutation.
+        keys = (ray << 32) | (t + 0.0).view(torch.int32).to(torch.int64)
+        if keys.device.type == "cpu":
+            keys = torch.from_numpy(np.sort(keys.numpy()))
+        else:
+            keys = torch.sort(keys).values
         return (keys & 0xFFFFFFFF).to(torch.int32).view(torch.float32), keys >> 32
     order = torch.argsort(t, stable=True)
     order = order.index_select(0, torch.argsort(ray.index_select(0, order), stable=True))
     return t.index_select(0, order), ray.index_select(0, order)
+
+
+def _unit_rays(rays: Rays, aabb: Tensor) -> Tensor:
+    """``[n, 6]``: each ray's origin and direction in the box's unit coordinates, side by side
+    (one row gather serves the 6 per-point reads)."""
+    lo, ext = aabb[0], aabb[1] - aabb[0]
+    return torch.cat([(rays.origins - lo) / ext, rays.directions / ext], 1)
 
 
 def _voxel_indices(rays: Rays, aabb: Tensor, res, ray: Tensor, t: Tensor):
@@ -201,13 +223,11 @@ def _voxel_indices(rays: Rays, aabb: Tensor, res, ray: Tensor, t: Tensor):
     each axis (float, floored and clamped to the grid, so u = 1 belongs to the last voxel),
     and whether the point lies in the box. In the box's unit coordinates (the ray's, not the
     points', so one multiply-add per axis)."""
-    lo, ext = aabb[0], aabb[1] - aabb[0]
-    o_u, d_u = (rays.origins - lo) / ext, rays.directions / ext
+    od = _unit_rays(rays, aabb).index_select(0, ray)
     inside = torch.ones_like(t, dtype=torch.bool)
     index = []
     for axis, r in enumerate(res):
-        o_a, d_a = (x[:, axis].index_select(0, ray) for x in (o_u, d_u))
-        u = torch.addcmul(o_a, t, d_a)
+        u = torch.addcmul(od[:, axis], t, od[:, 3 + axis])
         inside &= (u >= 0.0) & (u <= 1.0)
         index.append((u * (r - 1)).floor_().clamp_(0, r - 2))
     return index, inside
@@ -216,7 +236,7 @@ def _voxel_indices(rays: Rays, aabb: Tensor, res, ray: Tensor, t: Tensor):
 def _kept_segments(occupied: Tensor, aabb: Tensor, rays: Rays, ray: Tensor, a: Tensor, b: Tensor):
     """Bool ``[N]``: candidate segment ``[a, b]`` (of ray ``ray``) has non-zero length and its
     midpoint lies in the box, in a voxel of ``occupied`` (bool ``[Rx-1, Ry-1, Rz-1]``); and
-    that voxel's flat index ``[N]`` (row-major; meaningless where not kept)."""
+    that voxel's index along each axis (3 float ``[N]``, meaningless where not kept)."""
     res = tuple(v + 1 for v in occupied.shape)
     index, inside = _voxel_indices(rays, aabb, res, ray, 0.5 * (a + b))
     # the flat index in int32 (exact below 2^31 voxels), one conversion per axis
@@ -224,68 +244,99 @@ def _kept_segments(occupied: Tensor, aabb: Tensor, rays: Rays, ray: Tensor, a: T
     for i, r in zip(index, res, strict=True):
         flat = flat * (r - 1) + i.to(torch.int32)
     keep = (b > a) & inside
-    return keep & occupied.reshape(-1).index_select(0, flat), flat
+    return keep & occupied.reshape(-1).index_select(0, flat), index
 
 
 def segment_cubics(
-    vertex_sigma: Tensor, aabb: Tensor, rays: Rays, ray: Tensor, voxel: Tensor, a: Tensor, b: Tensor
+    vertex_sigma: Tensor, aabb: Tensor, rays: Rays, ray: Tensor, index, a: Tensor, b: Tensor
 ) -> Tensor:
     """σ on segments as cubics in their own fraction u ∈ [0, 1]: ``[k, 4]`` coefficients
     (ascending powers) with σ(o + (a + u (b - a)) d) = Σ_p c_p u^p, differentiable in
     ``vertex_sigma`` (linear in the 8 corner values of each segment's voxel).
 
     Args:
-        ray: ``[k]`` the ray of each segment; voxel: ``[k]`` its voxel's flat index (row-major
-            over ``[Rx-1, Ry-1, Rz-1]``, the segment must lie in it); a, b: ``[k]`` its ends.
+        ray: ``[k]`` the ray of each segment; index: its voxel's index along x, y and z (3
+            ``[k]``, integer-valued, float or int; the segment must lie in that voxel); a, b:
+            ``[k]`` its ends.
 
     Trilinear interpolation is linear interpolation along x, then y, then z, and each voxel
     coordinate is linear along the ray, ξ(u) = ξ_a + u (ξ_b - ξ_a): interpolating along x gives
-    4 linear polynomials in u, along y 2 quadratics, along z the cubic.
+    4 linear polynomials in u, along y 2 quadratics, along z the cubic (:class:`_CornerCubic`).
     """
     res = vertex_sigma.shape
-    lo, ext = aabb[0], aabb[1] - aabb[0]
-    o_u = (rays.origins.index_select(0, ray) - lo) / ext
-    d_u = rays.directions.index_select(0, ray) / ext
-    index, rest = [], voxel
-    for axis in (2, 1, 0):
-        index.append(rest % (res[axis] - 1))
-        rest = rest // (res[axis] - 1)
-    index = index[::-1]
-    corner = torch.zeros_like(voxel)
+    od = _unit_rays(rays, aabb).index_select(0, ray)
+    corner = torch.zeros_like(ray)
     start, slope = [], []
     for axis in range(3):
         scale = res[axis] - 1
-        xi_a = (o_u[:, axis] + a * d_u[:, axis]) * scale - index[axis]
-        xi_b = (o_u[:, axis] + b * d_u[:, axis]) * scale - index[axis]
-        start.append(xi_a[:, None])
-        slope.append((xi_b - xi_a)[:, None])
-        corner = corner * res[axis] + index[axis]
+        o_a, d_a = od[:, axis], od[:, 3 + axis]
+        xi_a = (o_a + a * d_a) * scale - index[axis]
+        xi_b = (o_a + b * d_a) * scale - index[axis]
+        start.append(xi_a)
+        slope.append(xi_b - xi_a)
+        corner = corner * res[axis] + index[axis].long()
     ry, rz = res[1], res[2]
     offsets = torch.tensor(
         [dx * ry * rz + dy * rz + dz for dx in (0, 1) for dy in (0, 1) for dz in (0, 1)],
-        device=voxel.device,
+        device=ray.device,
     )
     # [k, 8], (dx, dy, dz) row-major
-    v = gather_rows(vertex_sigma.reshape(-1, 1), corner[:, None] + offsets)[..., 0]
-    # along x: e(u) = e0 + e1 u for the 4 (dy, dz) edges
-    diff = v[:, 4:] - v[:, :4]
-    e0, e1 = v[:, :4] + diff * start[0], diff * slope[0]
-    # along y: g = e(dy=0) + (e(dy=1) - e(dy=0)) (η_a + η' u), a quadratic for dz = 0, 1
-    a0, a1, d0, d1 = e0[:, :2], e1[:, :2], e0[:, 2:] - e0[:, :2], e1[:, 2:] - e1[:, :2]
-    ya, ys = start[1], slope[1]
-    g0, g1, g2 = a0 + d0 * ya, a1 + d0 * ys + d1 * ya, d1 * ys
-    # along z: σ = g(dz=0) + (g(dz=1) - g(dz=0)) (ζ_a + ζ' u), the cubic
-    za, zs = start[2][:, 0], slope[2][:, 0]
-    h0, h1, h2 = g0[:, 1] - g0[:, 0], g1[:, 1] - g1[:, 0], g2[:, 1] - g2[:, 0]
-    return torch.stack(
-        [
-            g0[:, 0] + h0 * za,
-            g1[:, 0] + h0 * zs + h1 * za,
-            g2[:, 0] + h1 * zs + h2 * za,
-            h2 * zs,
-        ],
-        -1,
-    )
+    v = gather_rows(vertex_sigma.reshape(-1, 1), corner[:, None] + offsets).view(-1, 8)
+    return _CornerCubic.apply(v, start[0], slope[0], start[1], slope[1], start[2], slope[2])
+
+
+class _CornerCubic(torch.autograd.Function):
+    """The cubic ``[k, 4]`` of each segment from its voxel's corner values ``v`` ``[k, 8]``
+    ((dx, dy, dz) row-major) and its voxel coordinates ξ_a + u ξ' along x, y, z (``[k]``
+    each; only ``v`` gets a gradient).
+
+    The coefficients are linear in ``v``; the backward is the transposed chain written out,
+    the very products and sums autograd forms from the forward (each intermediate's gradient
+    is a sum of at most two terms, so their order does not matter and the gradient is the
+    same to the bit), without the graph of ~40 small operations and the zero-filled
+    gradients of its slices. Both work column by column (``[k]`` each), writing the last
+    operation of each output column in place, so nothing is transposed."""
+
+    @staticmethod
+    def forward(ctx, v, xa, xs, ya, ys, za, zs):
+        ctx.save_for_backward(xa, xs, ya, ys, za, zs)
+        # along x: e(u) = e0 + e1 u for the 4 (dy, dz) edges j = 2 dy + dz
+        diff = [v[:, 4 + j] - v[:, j] for j in range(4)]
+        e0 = [v[:, j] + diff[j] * xa for j in range(4)]
+        e1 = [diff[j] * xs for j in range(4)]
+        # along y: g = e(dy=0) + (e(dy=1) - e(dy=0)) (η_a + η' u), a quadratic for dz = 0, 1
+        d0 = [e0[2 + z] - e0[z] for z in (0, 1)]
+        d1 = [e1[2 + z] - e1[z] for z in (0, 1)]
+        g0 = [e0[z] + d0[z] * ya for z in (0, 1)]
+        g1 = [e1[z] + d0[z] * ys + d1[z] * ya for z in (0, 1)]
+        g2 = [d1[z] * ys for z in (0, 1)]
+        # along z: σ = g(dz=0) + (g(dz=1) - g(dz=0)) (ζ_a + ζ' u), the cubic
+        h0, h1, h2 = g0[1] - g0[0], g1[1] - g1[0], g2[1] - g2[0]
+        out = v.new_empty(v.shape[0], 4)
+        torch.add(g0[0], h0 * za, out=out[:, 0])
+        torch.add(g1[0] + h0 * zs, h1 * za, out=out[:, 1])
+        torch.add(g2[0] + h1 * zs, h2 * za, out=out[:, 2])
+        torch.mul(h2, zs, out=out[:, 3])
+        return out
+
+    @staticmethod
+    def backward(ctx, grad):
+        xa, xs, ya, ys, za, zs = ctx.saved_tensors
+        c0, c1, c2, c3 = grad.unbind(1)
+        # the cubic's terms → h (the dz-differences) → g (the two quadratics)
+        h0, h1, h2 = c1 * zs + c0 * za, c2 * zs + c1 * za, c3 * zs + c2 * za
+        g0, g1, g2 = (c0 - h0, h0), (c1 - h1, h1), (c2 - h2, h2)
+        # g → the dy-differences d and the edges e
+        d0 = [g0[z] * ya + g1[z] * ys for z in (0, 1)]
+        d1 = [g1[z] * ya + g2[z] * ys for z in (0, 1)]
+        e0 = [g0[0] - d0[0], g0[1] - d0[1], d0[0], d0[1]]
+        e1 = [g1[0] - d1[0], g1[1] - d1[1], d1[0], d1[1]]
+        # e → the dx-differences → the corners
+        out = grad.new_empty(grad.shape[0], 8)
+        for j in range(4):
+            diff = torch.add(e0[j] * xa, e1[j] * xs, out=out[:, 4 + j])
+            torch.sub(e0[j], diff, out=out[:, j])
+        return out, None, None, None, None, None, None
 
 
 def _segments(vertex_sigma: Tensor, aabb: Tensor, rays: Rays, sparse: bool = True):
@@ -324,7 +375,7 @@ def _segments(vertex_sigma: Tensor, aabb: Tensor, rays: Rays, sparse: bool = Tru
     t, ray, last = _box_candidates(rays, aabb, occupied)
     n = rays.origins.shape[0]
     a, b, ray, same_ray = t[:-1], t[1:], ray[:-1], ray[:-1] == ray[1:]
-    keep, voxel = _kept_segments(occupied, aabb, rays, ray, a, b)
+    keep, index = _kept_segments(occupied, aabb, rays, ray, a, b)
     keep &= same_ray
     kept = keep.nonzero()[:, 0]
     rows, a_k, b_k = (x.index_select(0, kept) for x in (ray, a, b))
@@ -338,8 +389,8 @@ def _segments(vertex_sigma: Tensor, aabb: Tensor, rays: Rays, sparse: bool = Tru
     at = rows * m + pos  # flat place in [n, m]
     start.view(-1).index_copy_(0, at, a_k)
     end.view(-1).index_copy_(0, at, b_k)
-    voxel_k = voxel.index_select(0, kept).long()
-    coef_k = segment_cubics(vertex_sigma, aabb, rays, rows, voxel_k, a_k, b_k)
+    index_k = [i.index_select(0, kept) for i in index]
+    coef_k = segment_cubics(vertex_sigma, aabb, rays, rows, index_k, a_k, b_k)
     # ∫ σ over the segment = (b - a) ∫_0^1 Σ c_p u^p du, by the very expression Λ inside a
     # segment uses (at u = 1), so that Λ at a segment's end equals the next cumulative sum
     # bit for bit (the inverse finds the flat stretch after it by comparing the two)

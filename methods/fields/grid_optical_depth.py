@@ -248,7 +248,13 @@ def _kept_segments(occupied: Tensor, aabb: Tensor, rays: Rays, ray: Tensor, a: T
 
 
 def segment_cubics(
-    vertex_sigma: Tensor, aabb: Tensor, rays: Rays, ray: Tensor, index, a: Tensor, b: Tensor
+    vertex_sigma: Tensor,
+    aabb: Tensor,
+    rays: Rays,
+    ray: Tensor,
+    index: list[Tensor],
+    a: Tensor,
+    b: Tensor,
 ) -> Tensor:
     """σ on segments as cubics in their own fraction u ∈ [0, 1]: ``[k, 4]`` coefficients
     (ascending powers) with σ(o + (a + u (b - a)) d) = Σ_p c_p u^p, differentiable in

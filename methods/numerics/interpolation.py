@@ -93,10 +93,11 @@ class _CornerWeights(torch.autograd.Function):
     position ``f [n, 3]`` in the voxel, (x0, x1) = (1 - f_x, f_x) and so on.
 
     The backward (it runs when the points carry a gradient, e.g. opacity-inversion samples) is
-    autograd's own arithmetic for the broadcast products written out on contiguous
-    ``[n]`` columns: the same products, and the same sums in the same order (the 4-term one
-    over (i, j) in autograd's order, left to right; the others have 2 terms), so the same
-    gradient to the bit, without the broadcast reductions over ``[n, 2, 2, 2]``."""
+    autograd's own arithmetic for the broadcast products written out on ``[n]`` columns (read
+    in place, the result written into its columns: nothing transposed): the same products, and
+    the same sums in the same order (the 4-term one over (i, j) in autograd's order, left to
+    right; the others have 2 terms), so the same gradient to the bit, without the broadcast
+    reductions over ``[n, 2, 2, 2]``."""
 
     @staticmethod
     def forward(ctx, f: Tensor) -> Tensor:
@@ -108,8 +109,8 @@ class _CornerWeights(torch.autograd.Function):
     @staticmethod
     def backward(ctx, grad: Tensor) -> Tensor:
         (wl,) = ctx.saved_tensors
-        x0, x1, y0, y1, z0, z1 = wl.reshape(-1, 6).t().contiguous()
-        g = grad.t().contiguous()  # g[4 i + 2 j + k]: the corner (i, j, k)
+        (x0, x1), (y0, y1), (z0, z1) = ((wl[:, axis, 0], wl[:, axis, 1]) for axis in range(3))
+        g = grad.unbind(1)  # g[4 i + 2 j + k]: the corner (i, j, k)
         x, y = (x0, x1), (y0, y1)
         a = [[x[i] * y[j] for j in (0, 1)] for i in (0, 1)]  # the forward's x_i y_j
         # w = (x_i y_j) z_k: the gradient of x_i y_j, and of z_k (sum over i, j in order)
@@ -120,8 +121,11 @@ class _CornerWeights(torch.autograd.Function):
         ]
         gx = [ga[i][0] * y0 + ga[i][1] * y1 for i in (0, 1)]
         gy = [ga[0][j] * x0 + ga[1][j] * x1 for j in (0, 1)]
-        # (x0, x1) = (1 - f_x, f_x): ∂/∂f_x = gx1 - gx0
-        return torch.stack([gx[1] - gx[0], gy[1] - gy[0], gz[1] - gz[0]], -1)
+        # (x0, x1) = (1 - f_x, f_x): ∂/∂f_x = gx1 - gx0, written into its column
+        out = grad.new_empty(grad.shape[0], 3)
+        for axis, (lo, hi) in enumerate((gx, gy, gz)):
+            torch.sub(hi, lo, out=out[:, axis])
+        return out
 
 
 def gather_rows(flat: Tensor, idx: Tensor) -> Tensor:

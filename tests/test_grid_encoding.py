@@ -196,6 +196,40 @@ def test_corner_weights_gradient_is_autograds_to_the_bit():
     assert torch.autograd.gradcheck(lambda x: corner_indices_weights(x, res)[1], (u,))
 
 
+@pytest.mark.parametrize("threads", [1, 2])
+def test_one_column_gathers_are_the_row_gathers_to_the_bit(threads):
+    """A one-column grid (density) is gathered and scattered as a 1-D tensor; the values and
+    the gradients (duplicate indices summed) must equal the [V, 1] row gather's and scatter's
+    to the bit, for gather_rows and for gather_interpolate's backward."""
+    from nvsbench.methods.numerics.interpolation import gather_interpolate, gather_rows
+
+    old = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        g = torch.Generator().manual_seed(31)
+        for dtype in (torch.float32, torch.float64):
+            flat = torch.rand(500, 1, generator=g, dtype=torch.float64).to(dtype)
+            idx = torch.randint(0, 500, (3000, 8), generator=g)  # many duplicates
+            up = torch.randn(3000, 8, 1, generator=g, dtype=torch.float64).to(dtype)
+            got, want = flat.clone().requires_grad_(), flat.clone().requires_grad_()
+            rows = gather_rows(got, idx)
+            ref = want.index_select(0, idx.reshape(-1)).view(3000, 8, 1)
+            assert torch.equal(rows, ref)
+            (g_got,) = torch.autograd.grad(rows, got, up)
+            (g_want,) = torch.autograd.grad(ref, want, up)
+            assert torch.equal(g_got, g_want)
+            # gather_interpolate: the grid's gradient is the [V, 1] scatter of w · grad rows
+            w = torch.rand(3000, 8, generator=g, dtype=torch.float64).to(dtype)
+            grad_out = torch.randn(3000, 1, generator=g, dtype=torch.float64).to(dtype)
+            v = flat.clone().requires_grad_()
+            (g_interp,) = torch.autograd.grad(gather_interpolate(v, idx, w), v, grad_out)
+            scatter = (w[..., None] * grad_out[:, None, :]).reshape(-1, 1)
+            expect = torch.zeros(500, 1, dtype=dtype).index_add_(0, idx.reshape(-1), scatter)
+            assert torch.equal(g_interp, expect)
+    finally:
+        torch.set_num_threads(old)
+
+
 def test_vertex_mask_occupied_matches_lookup_and_upsample():
     from nvsbench.methods.encodings.vertex_mask import VertexMask
 

@@ -498,6 +498,82 @@ def test_newton_drops_converged_elements_without_changing_any():
         assert bool((f.abs() <= tol).all())
 
 
+def test_newton_on_numpy_is_the_loop_on_tensors_to_the_bit():
+    """On the CPU the inverse's Newton loop runs on numpy views; on other devices on tensors.
+    Both must give the same u to the bit (float32 and float64; flat, constant and cubic σ,
+    targets at and beyond the ends)."""
+    from nvsbench.methods.fields.grid_optical_depth import _newton_loop
+
+    g = torch.Generator().manual_seed(17)
+    for dtype in (torch.float32, torch.float64):
+        n = 5000
+        c = torch.rand(4, n, generator=g, dtype=torch.float64).to(dtype)
+        c[1:, ::4] = 0.0  # constant σ
+        c[:, 1::7] = 0.0  # σ ≡ 0
+        c[0, 2::5] = 0.0  # σ = 0 at the start: Newton's slope is 0 there
+        s = tuple(ci * (0.01 + torch.rand(n, generator=g, dtype=dtype)) for ci in c)
+        p = (s[0], s[1] / 2, s[2] / 3, s[3] / 4)
+        total = p[0] + p[1] + p[2] + p[3]
+        target = total * (torch.rand(n, generator=g, dtype=torch.float64).to(dtype) * 1.2 - 0.1)
+        target[::11] = 0.0
+        u0 = (target / total.clamp_min(torch.finfo(dtype).tiny)).clamp(0.0, 1.0)
+        tol = torch.clamp(1e-12 * target.abs().clamp_min(1.0), min=8 * torch.finfo(dtype).eps)
+        state = [u0, *p, *s, target, tol]
+        on_numpy = _newton_loop([x.clone() for x in state], on_numpy=True)
+        on_tensors = _newton_loop([x.clone() for x in state], on_numpy=False)
+        assert torch.equal(on_numpy, on_tensors), dtype
+        assert float((on_numpy != u0).float().mean()) > 0.3  # it iterated
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_rays_without_density_are_filled_in_to_the_bit(dtype):
+    """Rays that cross no voxel with a non-zero corner are not queried (their Λ and σ are 0,
+    the inverse gives near, or far where τ > 0): Λ, σ, Λ with σ, the inverse and Λ's gradient
+    must equal, to the bit, what the whole structure computes for every ray, at t before the
+    origin, in the box, on segment ends and past it; and on a grid of zeros, where no ray
+    has density."""
+    from nvsbench.methods.fields.grid_optical_depth import GridOpticalDepth
+
+    r1, r2 = random_rays(40, seed=33), random_rays(24, seed=34, towards_box=False)
+    rays = Rays(
+        torch.cat([r1.origins, r2.origins]).to(dtype),
+        torch.cat([r1.directions, r2.directions]).to(dtype),
+    )
+    aabb = AABB.to(dtype)
+    near, far, _ = ray_aabb(rays.origins, rays.directions, aabb)
+    near = near.clamp_min(0.0)
+    far = torch.maximum(far, near + 0.5)  # rays that miss the box get a stretch too
+    base = zeroed_blocks(random_vertex_sigma((9, 9, 9), seed=9, floor=0.05)).to(dtype)
+    for grid in (base, torch.zeros_like(base)):
+        out = []
+        for skip in (True, False):
+            v = grid.clone().requires_grad_()
+            od = GridOpticalDepth(v, aabb, rays)
+            if skip:
+                live = od.live()
+                assert live is not None and live.idx.numel() < len(rays)
+                assert live.idx.numel() > (10 if grid.any() else -1)
+            else:
+                od._live_rows = None  # the whole structure, every ray queried
+            frac = torch.linspace(-0.2, 1.2, 15, dtype=dtype)
+            t = near[:, None] + (far - near)[:, None] * frac
+            t = torch.cat([t, -t[:, :2], od.start[:, :3], od.end[:, :3]], dim=1)
+            lam = od(t)
+            lam2, sigma2 = od.with_density(t)
+            sigma = od.density(t)
+            w = torch.rand(lam.shape, generator=torch.Generator().manual_seed(3), dtype=dtype)
+            (grad,) = torch.autograd.grad((w * lam).sum() + (w * lam2).sum(), v)
+            total = (od(far[:, None]) - od(near[:, None])).detach()
+            levels = torch.tensor([0.0, 0.1, 0.5, 0.999, 1.0, 1.5], dtype=dtype)
+            tau = total * levels
+            tau[:, -1] = tau[:, -1] + 0.25  # beyond the ray's total: far
+            back = od.invert(tau, near, far)
+            out.append((lam.detach(), lam2.detach(), sigma, sigma2, grad, back))
+        for a, b in zip(*out, strict=True):
+            assert a.dtype == b.dtype and torch.equal(a, b)
+        assert float((out[0][0][:, -1] == 0).float().mean()) > 0.2  # rays without density
+
+
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
 def test_with_density_is_lambda_and_density_from_one_lookup(dtype):
     """with_density(t) returns exactly what __call__ and density return, Λ's gradient

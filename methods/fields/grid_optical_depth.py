@@ -457,6 +457,51 @@ def _sigma_in_segment(a_k: Tensor, e_k: Tensor, c, t: Tensor) -> Tensor:
     return torch.where((t >= a_k) & (t <= e_k) & (length > 0), sigma, torch.zeros_like(sigma))
 
 
+def _density(start: Tensor, end: Tensor, coef: SegmentCubics, t: Tensor) -> Tensor:
+    """σ(t) (no gradient) from the cubics of the structure ``start``, ``end``, ``coef``."""
+    k, a_k, e_k = _segment_of(start.detach(), end.detach(), t)
+    return _sigma_in_segment(a_k, e_k, coef.detach().at(k), t)
+
+
+def _lam_and_density(start: Tensor, end: Tensor, cum: Tensor, coef: SegmentCubics, t: Tensor):
+    """``(Λ(t), σ(t))`` from one segment lookup and one read of the cubics (σ detached)."""
+    clamped = t.clamp_min(0.0)
+    k, a_k, e_k = _segment_of(start, end, clamped)
+    c = coef.at(k)
+    lam = _lam_in_segment(cum, k, a_k, e_k, c, clamped)
+    with torch.no_grad():
+        # at t < 0 the segment differs from density's, but both give σ = 0 there
+        c = tuple(ci.detach() for ci in c)
+        return lam, _sigma_in_segment(a_k, e_k, c, t.detach())
+
+
+class _LiveRows(NamedTuple):
+    """:meth:`GridOpticalDepth.live`: the rays with a kept segment, ``idx`` ``[n_live]``, and
+    their rows of the structure."""
+
+    idx: Tensor
+    start: Tensor
+    end: Tensor
+    cum: Tensor
+    coef: SegmentCubics
+
+    @property
+    def structure(self) -> tuple[Tensor, Tensor, Tensor, SegmentCubics]:
+        return self.start, self.end, self.cum, self.coef
+
+    def rows(self, t: Tensor) -> Tensor:
+        """The live rays' rows of ``t`` ``[n_rays, q]``."""
+        return t.index_select(0, self.idx)
+
+    def fill(self, values: Tensor, shape) -> Tensor:
+        """``[n_rays, q]``: ``values`` (the live rays' rows) in place, 0 elsewhere."""
+        return values.new_zeros(shape).index_copy(0, self.idx, values)
+
+
+# GridOpticalDepth.live before its first call
+_LIVE_UNSET = object()
+
+
 def _fraction(offset: Tensor, length: Tensor) -> Tensor:
     """``offset / length``, 0 on zero-length segments (where ``offset`` is 0 too)."""
     return offset / torch.where(length > 0, length, torch.ones_like(length))
@@ -492,6 +537,39 @@ class GridOpticalDepth(RayOpticalDepth):
         super().__init__(rays)
         self.vertex_sigma, self.aabb = vertex_sigma, aabb.to(vertex_sigma)
         self.start, self.end, self.cum, self.coef = _segments(vertex_sigma, self.aabb, rays, sparse)
+        self._live_rows = _LIVE_UNSET
+
+    def live(self) -> _LiveRows | None:
+        """The rays with a kept segment and the structure restricted to them
+        (:class:`_LiveRows`, built once), or None when every ray has one, or for the dense
+        reference.
+
+        A ray without one crosses only voxels whose 8 vertex values are 0: its Λ and σ are 0
+        everywhere and, in this structure, independent of the vertex values (gradient 0), so
+        the queries fill them in instead of computing them. On a trained scene that is most
+        rays that miss the object (about half of a lego_truck batch)."""
+        if self._live_rows is _LIVE_UNSET:
+            self._live_rows = None
+            if self.coef is not None:
+                # the kept segments are packed from place 1 on: a ray has one iff place 1 holds one
+                slot = self.coef.slot
+                live = slot[:, min(1, slot.shape[1] - 1)] != self.coef.coef.shape[0] - 1
+                if not bool(live.all()):
+                    # with the structure's graph whichever mode the first query runs in (the
+                    # inverse runs without gradients, Λ and σ at the samples with them)
+                    with torch.enable_grad():
+                        self._live_rows = self._restricted(live.nonzero()[:, 0])
+        return self._live_rows
+
+    def _restricted(self, idx: Tensor) -> _LiveRows:
+        """The structure's rows ``idx``."""
+        return _LiveRows(
+            idx,
+            self.start.index_select(0, idx),
+            self.end.index_select(0, idx),
+            self.cum.index_select(0, idx),
+            SegmentCubics(self.coef.coef, self.coef.slot.index_select(0, idx)),
+        )
 
     @property
     def segments(self) -> int:
@@ -502,9 +580,12 @@ class GridOpticalDepth(RayOpticalDepth):
         """Λ(t) = ∫_0^t σ from each ray's origin, ``t`` ``[n_rays, n]`` ≥ 0 (negatives clamped
         to 0) → ``[n_rays, n]``, non-decreasing in ``t``."""
         _check_rays_t(self.rays, t)
-        return self._at(
-            self.vertex_sigma, self.start, self.end, self.cum, self.coef, t.clamp_min(0.0)
-        )
+        t = t.clamp_min(0.0)
+        live = self.live()
+        if live is None:
+            return self._at(self.vertex_sigma, self.start, self.end, self.cum, self.coef, t)
+        lam = self._at(self.vertex_sigma, *live.structure, t.index_select(0, live.idx))
+        return live.fill(lam, t.shape)
 
     def _at(self, vertex_sigma, start, end, cum, coef, t):
         # The last segment starting at or before t (segment 0 starts at the origin); past its
@@ -524,8 +605,10 @@ class GridOpticalDepth(RayOpticalDepth):
         if self.coef is None:
             return None
         t = t.detach()
-        k, a_k, e_k = _segment_of(self.start.detach(), self.end.detach(), t)
-        return _sigma_in_segment(a_k, e_k, self.coef.detach().at(k), t)
+        live = self.live()
+        if live is None:
+            return _density(self.start, self.end, self.coef, t)
+        return live.fill(_density(live.start, live.end, live.coef, live.rows(t)), t.shape)
 
     def with_density(self, t: Tensor) -> tuple[Tensor, Tensor | None]:
         """``(Λ(t), σ(t))`` as :meth:`__call__` and :meth:`density` give them, from one segment
@@ -533,14 +616,11 @@ class GridOpticalDepth(RayOpticalDepth):
         _check_rays_t(self.rays, t)
         if self.coef is None:
             return self(t), None
-        clamped = t.clamp_min(0.0)
-        k, a_k, e_k = _segment_of(self.start, self.end, clamped)
-        c = self.coef.at(k)
-        lam = _lam_in_segment(self.cum, k, a_k, e_k, c, clamped)
-        with torch.no_grad():
-            # at t < 0 the segment differs from density's, but both give σ = 0 there
-            c = tuple(ci.detach() for ci in c)
-            return lam, _sigma_in_segment(a_k, e_k, c, t.detach())
+        live = self.live()
+        if live is None:
+            return _lam_and_density(self.start, self.end, self.cum, self.coef, t)
+        lam, sigma = _lam_and_density(*live.structure, live.rows(t))
+        return live.fill(lam, t.shape), live.fill(sigma, t.shape)
 
     @torch.no_grad()
     def invert(self, tau: Tensor, near: Tensor, far: Tensor) -> Tensor:
@@ -556,9 +636,23 @@ class GridOpticalDepth(RayOpticalDepth):
             Where σ is 0 on a stretch Λ is flat and the smallest such ``t`` is returned.
         """
         _check_rays_t(self.rays, tau, "tau")
+        live = self.live()
+        if live is None:
+            return self._invert(self.start, self.end, self.cum, self.coef, tau, near, far)
+        # a ray without density: what the search below gives it (segment 0, [0, 0], t = 0,
+        # or far where τ > Λ = 0), clamped to [near, far] alike
+        t = torch.where(tau > 0, far[:, None].expand_as(tau), torch.zeros_like(tau))
+        t = torch.minimum(torch.maximum(t, near[:, None]), far[:, None])
+        i = live.idx
+        inv = self._invert(*live.structure, *(x.index_select(0, i) for x in (tau, near, far)))
+        return t.index_copy_(0, i, inv)
+
+    def _invert(self, start, end, cum, coef, tau, near, far):
+        """:meth:`invert` on the rays of ``start``, ``end``, ``cum``, ``coef`` (all of them, or
+        the live ones with their ``tau``, ``near``, ``far``)."""
         vertex_sigma, aabb, rays = self.vertex_sigma.detach(), self.aabb, self.rays
-        start, end, cum = self.start.detach(), self.end.detach(), self.cum.detach()
-        coef = None if self.coef is None else self.coef.detach()
+        start, end, cum = start.detach(), end.detach(), cum.detach()
+        coef = None if coef is None else coef.detach()
         near_t = near.to(start.dtype)[:, None].clamp_min(0.0)
         tau = tau + self._at(vertex_sigma, start, end, cum, coef, near_t)  # from the origin on
         # Segment j covers [start_j, end_j]; take the first with cum[j + 1] >= tau (the packed
@@ -599,37 +693,73 @@ def _safeguarded_newton(s, target, tol):
     slope is 0, until ``|P(u) - target| ≤ tol`` or :data:`INVERT_MAX_ITERS` steps.
     Element-wise; the ones that have converged are dropped from the iteration (most do within
     2 steps), which changes no value: each element sees the same arithmetic it would see in a
-    full-width loop."""
+    full-width loop.
+
+    On the CPU the loop runs on numpy views of the same arrays. Each step is the same IEEE
+    operation on the same values (multiply, add, divide, compare, select), so the result is the
+    same to the bit (tested against the loop on tensors), and one numpy call costs a fraction
+    of a torch dispatch: the loop is ~40 small operations per step, and the few hundred
+    elements that need 20-odd bisection-bound steps were all dispatch (35,536 samples of a
+    lego_truck batch: 7.2 -> 4.2 ms)."""
     s0, s1, s2, s3 = s
     p = (s0, s1 / 2, s2 / 3, s3 / 4)
     total = p[0] + p[1] + p[2] + p[3]
     u = (target / total.clamp_min(torch.finfo(target.dtype).tiny)).clamp(0.0, 1.0)
-    shape = u.shape
-    p1, p2, p3, p4, s0, s1, s2, s3, target, tol = (x.reshape(-1) for x in (*p, *s, target, tol))
-    u = u.reshape(-1)
+    state = [x.detach().reshape(-1) for x in (u, *p, *s, target, tol)]
+    return _newton_loop(state, on_numpy=u.device.type == "cpu").view(u.shape)
+
+
+def _newton_loop(state: list[Tensor], on_numpy: bool) -> Tensor:
+    """:func:`_safeguarded_newton`'s iteration on flat tensors ``state`` = (u, p1, p2, p3, p4,
+    s0, s1, s2, s3, target, tol) → u, on numpy views of them when ``on_numpy`` (CPU)."""
+    u, p1, p2, p3, p4, s0, s1, s2, s3, target, tol = state
     out = u.clone()
     live = torch.arange(out.shape[0], device=out.device)
     lo, hi = torch.zeros_like(u), torch.ones_like(u)
+    xp, into = torch, out
+    if on_numpy:
+        xp, into = np, out.numpy()  # a view: writes land in ``out``
+        live, u, lo, hi, p1, p2, p3, p4, s0, s1, s2, s3, target, tol = (
+            x.contiguous().numpy()
+            for x in (live, u, lo, hi, p1, p2, p3, p4, s0, s1, s2, s3, target, tol)
+        )
     for _ in range(INVERT_MAX_ITERS):
         f = u * (p1 + u * (p2 + u * (p3 + u * p4))) - target
-        done = f.abs() <= tol
+        done = abs(f) <= tol
         if bool(done.all()):
             break
-        lo = torch.where(f < 0, u, lo)
-        hi = torch.where(f > 0, u, hi)
+        lo = xp.where(f < 0, u, lo)
+        hi = xp.where(f > 0, u, hi)
         g = s0 + u * (s1 + u * (s2 + u * s3))
-        newton = u - f / torch.where(g > 0, g, torch.ones_like(g))
+        newton = u - f / xp.where(g > 0, g, xp.ones_like(g))
         ok = (g > 0) & (newton > lo) & (newton < hi)
-        step = torch.where(ok, newton, 0.5 * (lo + hi))
-        fin = done.nonzero()[:, 0]
-        out.index_copy_(0, live.index_select(0, fin), u.index_select(0, fin))  # converged
-        go = (~done).nonzero()[:, 0]
+        step = xp.where(ok, newton, 0.5 * (lo + hi))
+        # the converged ones written out, the others kept (one index list, then gathers)
+        fin, go = _where_true(done), _where_true(~done)
+        _put(into, _take(live, fin), _take(u, fin))
         live, u, lo, hi, p1, p2, p3, p4, s0, s1, s2, s3, target, tol = (
-            x.index_select(0, go)
-            for x in (live, step, lo, hi, p1, p2, p3, p4, s0, s1, s2, s3, target, tol)
+            _take(x, go) for x in (live, step, lo, hi, p1, p2, p3, p4, s0, s1, s2, s3, target, tol)
         )
-    out.index_copy_(0, live, u)
-    return out.view(shape)
+    _put(into, live, u)
+    return out
+
+
+def _where_true(mask):
+    """The indices of the True entries of a flat tensor or numpy array."""
+    return mask.nonzero()[0] if isinstance(mask, np.ndarray) else mask.nonzero()[:, 0]
+
+
+def _put(into, index, values) -> None:
+    """``into[index] = values`` (a flat tensor by ``index_copy_``, or a numpy array)."""
+    if isinstance(into, np.ndarray):
+        into[index] = values
+    else:
+        into.index_copy_(0, index, values)
+
+
+def _take(x, index):
+    """``x[index]`` for a flat tensor (by ``index_select``, the fast gather) or numpy array."""
+    return x[index] if isinstance(x, np.ndarray) else x.index_select(0, index)
 
 
 class ExactGridOpticalDepth:

@@ -133,7 +133,12 @@ def gather_rows(flat: Tensor, idx: Tensor) -> Tensor:
     C]``, by one ``index_select``: the same values, several times faster on CPU, and a backward
     (``index_add_``) that sums duplicate rows in index order at any thread count (advanced
     indexing's, ``index_put_`` with accumulate, sums them in a run-dependent order with more
-    than one thread). Every parameter gather of the fields goes through it."""
+    than one thread). Every parameter gather of the fields goes through it.
+
+    One column (a density grid) is gathered as a 1-D tensor: the same values and the same
+    backward sums, about 3x faster forward and 2x backward on the CPU than ``[V, 1]`` rows."""
+    if flat.shape[1] == 1:
+        return flat.reshape(-1).index_select(0, idx.reshape(-1)).view(*idx.shape, 1)
     return flat.index_select(0, idx.reshape(-1)).view(*idx.shape, flat.shape[1])
 
 
@@ -159,7 +164,10 @@ class GatherInterpolate(torch.autograd.Function):
         if ctx.needs_input_grad[0]:
             rows = (w[..., None] * grad_out[:, None, :]).reshape(-1, grad_out.shape[1])
             grad_flat = torch.zeros(flat.shape, dtype=flat.dtype, device=flat.device)
-            grad_flat.index_add_(0, idx.reshape(-1), rows)
+            if flat.shape[1] == 1:  # one column as a 1-D scatter: the same sums, ~2x faster
+                grad_flat.view(-1).index_add_(0, idx.reshape(-1), rows.view(-1))
+            else:
+                grad_flat.index_add_(0, idx.reshape(-1), rows)
         if ctx.needs_input_grad[2]:
             grad_w = torch.einsum("nc,nkc->nk", grad_out, gather_rows(flat, idx))
         return grad_flat, None, grad_w

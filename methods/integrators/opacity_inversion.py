@@ -307,8 +307,8 @@ def _colour_at(field, rays: Rays, t: Tensor, active: Tensor):
     rgb = t.new_zeros(*t.shape, 3)
     if idx.numel() == 0:
         return sigma, rgb, 0
-    s = query_field(field, rays.index(idx), t[idx])
-    return sigma.index_put((idx,), s.sigma), rgb.index_put((idx,), s.rgb), s.density_evals
+    s = query_field(field, rays.index(idx), t.index_select(0, idx))  # unique rows: as t[idx]
+    return sigma.index_copy(0, idx, s.sigma), rgb.index_copy(0, idx, s.rgb), s.density_evals
 
 
 class OpacityInversion(Integrator):

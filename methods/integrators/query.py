@@ -39,21 +39,22 @@ def query_field(field, rays: Rays, t: Tensor, *, color: bool = True) -> FieldSam
     if mask is not None and bool(mask.all()):
         mask = None
     if mask is not None:
+        # index_select / index_copy rather than indexing / index_put: the same values and
+        # gradients (the indices are unique), about 2x faster forward and backward on the CPU
         idx = mask.nonzero(as_tuple=True)[0]
-        flat_x = flat_x[idx]
+        flat_x = flat_x.index_select(0, idx)
     n_eval = flat_x.shape[0]
     if color:
         d = rays.directions[:, None, :].expand(x.shape).reshape(-1, 3)
         if mask is not None:
-            d = d[idx]
+            d = d.index_select(0, idx)
         sigma, rgb = field(flat_x, d)
     else:
         sigma, rgb = field.density(flat_x), None
     if mask is not None:
-        full_sigma = sigma.new_zeros(mask.shape[0])
-        sigma = full_sigma.index_put((idx,), sigma)
+        sigma = sigma.new_zeros(mask.shape[0]).index_copy(0, idx, sigma)
         if rgb is not None:
-            rgb = rgb.new_zeros(mask.shape[0], 3).index_put((idx,), rgb)
+            rgb = rgb.new_zeros(mask.shape[0], 3).index_copy(0, idx, rgb)
     sigma = sigma.reshape(shape)
     if rgb is not None:
         rgb = rgb.reshape(*shape, 3)

@@ -527,11 +527,11 @@ def test_newton_on_numpy_is_the_loop_on_tensors_to_the_bit():
 
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
 def test_rays_without_density_are_filled_in_to_the_bit(dtype):
-    """Rays that cross no voxel with a non-zero corner are not queried (their Λ and σ are 0,
-    the inverse gives near, or far where τ > 0): Λ, σ, Λ with σ, the inverse and Λ's gradient
-    must equal, to the bit, what the whole structure computes for every ray, at t before the
-    origin, in the box, on segment ends and past it; and on a grid of zeros, where no ray
-    has density."""
+    """Rays that cross no voxel with a non-zero corner get no row and are not queried (their Λ
+    and σ are 0, the inverse gives near, or far where τ > 0): Λ, σ, Λ with σ, the inverse,
+    Λ's gradient and the structure spread to every ray must equal, to the bit, what a row for
+    every ray gives, at t before the origin, in the box, on segment ends and past it; and on a
+    grid of zeros, where no ray has density."""
     from nvsbench.methods.fields.grid_optical_depth import GridOpticalDepth
 
     r1, r2 = random_rays(40, seed=33), random_rays(24, seed=34, towards_box=False)
@@ -548,13 +548,14 @@ def test_rays_without_density_are_filled_in_to_the_bit(dtype):
         out = []
         for skip in (True, False):
             v = grid.clone().requires_grad_()
-            od = GridOpticalDepth(v, aabb, rays)
+            od = GridOpticalDepth(v, aabb, rays, skip_empty_rays=skip)
             if skip:
                 live = od.live()
                 assert live is not None and live.idx.numel() < len(rays)
                 assert live.idx.numel() > (10 if grid.any() else -1)
+                assert live.start.shape[0] == live.idx.numel()  # rows for those rays only
             else:
-                od._live_rows = None  # the whole structure, every ray queried
+                assert od.live() is None  # a row for every ray, every ray queried
             frac = torch.linspace(-0.2, 1.2, 15, dtype=dtype)
             t = near[:, None] + (far - near)[:, None] * frac
             t = torch.cat([t, -t[:, :2], od.start[:, :3], od.end[:, :3]], dim=1)
@@ -568,7 +569,8 @@ def test_rays_without_density_are_filled_in_to_the_bit(dtype):
             tau = total * levels
             tau[:, -1] = tau[:, -1] + 0.25  # beyond the ray's total: far
             back = od.invert(tau, near, far)
-            out.append((lam.detach(), lam2.detach(), sigma, sigma2, grad, back))
+            whole = (od.start, od.end, od.cum.detach(), od.coef.dense().detach())
+            out.append((lam.detach(), lam2.detach(), sigma, sigma2, grad, back, *whole))
         for a, b in zip(*out, strict=True):
             assert a.dtype == b.dtype and torch.equal(a, b)
         assert float((out[0][0][:, -1] == 0).float().mean()) > 0.2  # rays without density

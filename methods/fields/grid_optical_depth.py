@@ -345,7 +345,9 @@ class _CornerCubic(torch.autograd.Function):
         return out, None, None, None, None, None, None
 
 
-def _segments(vertex_sigma: Tensor, aabb: Tensor, rays: Rays, sparse: bool = True):
+def _segments(
+    vertex_sigma: Tensor, aabb: Tensor, rays: Rays, sparse: bool = True, compact: bool = False
+) -> _Structure:
     """The crossing segments a ray's Λ is summed over: ``start``, ``end`` ``[n, m]`` (each
     non-decreasing) and Λ at the segment starts' cumulative ``cum`` ``[n, m + 1]``
     (``cum[:, 0] = 0``, ``cum[:, j + 1] = cum[:, j] + ∫_{start_j}^{end_j} σ``), and, sparse
@@ -365,6 +367,10 @@ def _segments(vertex_sigma: Tensor, aabb: Tensor, rays: Rays, sparse: bool = Tru
     inverse all use. Between two packed segments σ ≡ 0, so Λ stays at ``cum`` there; the two
     give the same Λ to rounding (the same non-zero terms, each integrated exactly, summed in
     the same order).
+
+    ``compact`` (sparse only): rows only for the rays with a kept segment, ``rows`` their
+    indices (None where every ray has one, or not compact); the other rays' rows would hold
+    the origin's segment, padding at their last crossing, cum 0 and the zero cubic.
     """
     if not sparse:
         s = voxel_crossings(rays, aabb, vertex_sigma.shape)
@@ -374,7 +380,7 @@ def _segments(vertex_sigma: Tensor, aabb: Tensor, rays: Rays, sparse: bool = Tru
         skip = (b <= a) | ~inside_unit_box((mid - aabb[0]) / (aabb[1] - aabb[0]))
         seg = gl2_integral(vertex_sigma, aabb, o, d, a, b, skip)
         cum = torch.cat([seg.new_zeros(seg.shape[0], 1), torch.cumsum(seg, dim=1)], dim=1)
-        return a, b, cum, None
+        return _Structure(a, b, cum, None, None, s[:, -1])
     # the candidate segments (flat, by ray, then along it), the kept ones among them in the
     # same order as in the dense list, and each one's place in its packed row
     occupied = nonzero_voxels(vertex_sigma)
@@ -387,12 +393,20 @@ def _segments(vertex_sigma: Tensor, aabb: Tensor, rays: Rays, sparse: bool = Tru
     rows, a_k, b_k = (x.index_select(0, kept) for x in (ray, a, b))
     count = torch.bincount(rows, minlength=n)
     m = int(count.max()) + 1 if n else 1
-    first = torch.cumsum(count, dim=0) - count  # the first kept segment of each ray
-    pos = torch.arange(kept.shape[0], device=kept.device) - first.index_select(0, rows) + 1
-    last = last[:, None].expand(n, m)
+    last_all, live, place_row, n_rows = last, None, rows, n
+    has = count > 0
+    if compact and not bool(has.all()):
+        # rows only for the rays with a kept segment: a kept segment's row is its ray's rank
+        # among them (the packing below is the same within each row)
+        live = has.nonzero()[:, 0]
+        place_row = (torch.cumsum(has, dim=0) - 1).index_select(0, rows)
+        count, last, n_rows = count.index_select(0, live), last.index_select(0, live), len(live)
+    first = torch.cumsum(count, dim=0) - count  # the first kept segment of each row
+    pos = torch.arange(kept.shape[0], device=kept.device) - first.index_select(0, place_row) + 1
+    last = last[:, None].expand(n_rows, m)
     start, end = last.clone(), last.clone()
     start[:, 0], end[:, 0] = 0.0, 0.0
-    at = rows * m + pos  # flat place in [n, m]
+    at = place_row * m + pos  # flat place in [n_rows, m]
     start.view(-1).index_copy_(0, at, a_k)
     end.view(-1).index_copy_(0, at, b_k)
     index_k = [i.index_select(0, kept) for i in index]
@@ -401,14 +415,14 @@ def _segments(vertex_sigma: Tensor, aabb: Tensor, rays: Rays, sparse: bool = Tru
     # segment uses (at u = 1), so that Λ at a segment's end equals the next cumulative sum
     # bit for bit (the inverse finds the flat stretch after it by comparing the two)
     seg_k = (b_k - a_k) * _cubic_antiderivative(coef_k.unbind(-1), torch.ones_like(a_k))
-    seg = seg_k.new_zeros(n * m).index_copy(0, at, seg_k).view(n, m)
-    cum = torch.cat([seg.new_zeros(n, 1), torch.cumsum(seg, dim=1)], dim=1)
+    seg = seg_k.new_zeros(n_rows * m).index_copy(0, at, seg_k).view(n_rows, m)
+    cum = torch.cat([seg.new_zeros(n_rows, 1), torch.cumsum(seg, dim=1)], dim=1)
     # the cubics stay flat, one row per kept segment and a zero row last (the origin's and
     # the padding's), addressed through each place's row number: no [n, m, 4] copy
     coef = torch.cat([coef_k, coef_k.new_zeros(1, 4)])
     rows_k = torch.arange(kept.shape[0], device=at.device)
-    slot = at.new_full((n * m,), kept.shape[0]).index_copy_(0, at, rows_k)
-    return start, end, cum, SegmentCubics(coef, slot.view(n, m))
+    slot = at.new_full((n_rows * m,), kept.shape[0]).index_copy_(0, at, rows_k)
+    return _Structure(start, end, cum, SegmentCubics(coef, slot.view(n_rows, m)), live, last_all)
 
 
 def _segment_of(start: Tensor, end: Tensor, t: Tensor) -> tuple[Tensor, Tensor, Tensor]:
@@ -475,6 +489,19 @@ def _lam_and_density(start: Tensor, end: Tensor, cum: Tensor, coef: SegmentCubic
         return lam, _sigma_in_segment(a_k, e_k, c, t.detach())
 
 
+class _Structure(NamedTuple):
+    """What :func:`_segments` builds: ``start``, ``end`` ``[r, m]``, ``cum`` ``[r, m + 1]``,
+    ``coef`` (None dense), the rays the ``r`` rows belong to (``rows``; None: every ray, in
+    order) and every ray's last crossing ``last`` ``[n]``."""
+
+    start: Tensor
+    end: Tensor
+    cum: Tensor
+    coef: SegmentCubics | None
+    rows: Tensor | None
+    last: Tensor
+
+
 class _LiveRows(NamedTuple):
     """:meth:`GridOpticalDepth.live`: the rays with a kept segment, ``idx`` ``[n_live]``, and
     their rows of the structure."""
@@ -496,10 +523,6 @@ class _LiveRows(NamedTuple):
     def fill(self, values: Tensor, shape) -> Tensor:
         """``[n_rays, q]``: ``values`` (the live rays' rows) in place, 0 elsewhere."""
         return values.new_zeros(shape).index_copy(0, self.idx, values)
-
-
-# GridOpticalDepth.live before its first call
-_LIVE_UNSET = object()
 
 
 def _fraction(offset: Tensor, length: Tensor) -> Tensor:
@@ -532,49 +555,87 @@ class GridOpticalDepth(RayOpticalDepth):
             the parameters' gradient is 0 there either way).
     """
 
-    def __init__(self, vertex_sigma: Tensor, aabb: Tensor, rays: Rays, *, sparse: bool = True):
+    def __init__(
+        self,
+        vertex_sigma: Tensor,
+        aabb: Tensor,
+        rays: Rays,
+        *,
+        sparse: bool = True,
+        skip_empty_rays: bool = True,
+    ):
         _check_vertex_sigma(vertex_sigma)
         super().__init__(rays)
         self.vertex_sigma, self.aabb = vertex_sigma, aabb.to(vertex_sigma)
-        self.start, self.end, self.cum, self.coef = _segments(vertex_sigma, self.aabb, rays, sparse)
-        self._live_rows = _LIVE_UNSET
+        self._built = _segments(vertex_sigma, self.aabb, rays, sparse, compact=skip_empty_rays)
+        self._whole: tuple | None = None
 
     def live(self) -> _LiveRows | None:
-        """The rays with a kept segment and the structure restricted to them
-        (:class:`_LiveRows`, built once), or None when every ray has one, or for the dense
-        reference.
+        """The rays with a kept segment and their rows of the structure (:class:`_LiveRows`),
+        or None when every ray has a row (every ray has a kept segment, ``skip_empty_rays``
+        is False, or the dense reference).
 
         A ray without one crosses only voxels whose 8 vertex values are 0: its Λ and σ are 0
         everywhere and, in this structure, independent of the vertex values (gradient 0), so
-        the queries fill them in instead of computing them. On a trained scene that is most
-        rays that miss the object (about half of a lego_truck batch)."""
-        if self._live_rows is _LIVE_UNSET:
-            self._live_rows = None
-            if self.coef is not None:
-                # the kept segments are packed from place 1 on: a ray has one iff place 1 holds one
-                slot = self.coef.slot
-                live = slot[:, min(1, slot.shape[1] - 1)] != self.coef.coef.shape[0] - 1
-                if not bool(live.all()):
-                    # with the structure's graph whichever mode the first query runs in (the
-                    # inverse runs without gradients, Λ and σ at the samples with them)
-                    with torch.enable_grad():
-                        self._live_rows = self._restricted(live.nonzero()[:, 0])
-        return self._live_rows
+        it gets no row, and the queries fill its values in instead of computing them. On a
+        trained scene that is most rays that miss the object (about half of a lego_truck
+        batch)."""
+        b = self._built
+        return None if b.rows is None else _LiveRows(b.rows, b.start, b.end, b.cum, b.coef)
 
-    def _restricted(self, idx: Tensor) -> _LiveRows:
-        """The structure's rows ``idx``."""
-        return _LiveRows(
-            idx,
-            self.start.index_select(0, idx),
-            self.end.index_select(0, idx),
-            self.cum.index_select(0, idx),
-            SegmentCubics(self.coef.coef, self.coef.slot.index_select(0, idx)),
+    def _structure(self) -> tuple:
+        """``(start, end, cum, coef)`` with a row for every ray: the built one, or the live
+        rows spread out (the others: the origin's segment, padding at the last crossing, cum
+        0, the zero cubic, what the build gives a ray without a kept segment)."""
+        b = self._built
+        if b.rows is None:
+            return b.start, b.end, b.cum, b.coef
+        if self._whole is None:
+            with torch.enable_grad():  # with the build's graph, whichever mode asks first
+                self._whole = self._spread(b)
+        return self._whole
+
+    @staticmethod
+    def _spread(b: _Structure) -> tuple:
+        """The live rows of ``b`` spread into a row for every ray."""
+        n, m = b.last.shape[0], b.start.shape[1]
+        start = b.last[:, None].expand(n, m).clone()
+        start[:, 0] = 0.0
+        zero_row = b.coef.coef.shape[0] - 1
+        return (
+            start.index_copy(0, b.rows, b.start),
+            start.index_copy(0, b.rows, b.end),
+            b.cum.new_zeros(n, m + 1).index_copy(0, b.rows, b.cum),
+            SegmentCubics(
+                b.coef.coef,
+                b.coef.slot.new_full((n, m), zero_row).index_copy(0, b.rows, b.coef.slot),
+            ),
         )
+
+    @property
+    def start(self) -> Tensor:
+        """``[n_rays, m]`` segment starts (see :func:`_segments`)."""
+        return self._structure()[0]
+
+    @property
+    def end(self) -> Tensor:
+        """``[n_rays, m]`` segment ends."""
+        return self._structure()[1]
+
+    @property
+    def cum(self) -> Tensor:
+        """``[n_rays, m + 1]`` Λ at the segment starts."""
+        return self._structure()[2]
+
+    @property
+    def coef(self) -> SegmentCubics | None:
+        """The segments' cubics (None for the dense reference)."""
+        return self._structure()[3]
 
     @property
     def segments(self) -> int:
         """Segments per ray in the structure (the padded width ``m``)."""
-        return self.start.shape[1]
+        return self._built.start.shape[1]
 
     def __call__(self, t: Tensor) -> Tensor:
         """Λ(t) = ∫_0^t σ from each ray's origin, ``t`` ``[n_rays, n]`` ≥ 0 (negatives clamped
@@ -602,7 +663,7 @@ class GridOpticalDepth(RayOpticalDepth):
         """σ(t) ``[n_rays, n]`` from the kept segments' cubics (0 between them); None for the
         dense reference (its σ comes from the field)."""
         _check_rays_t(self.rays, t)
-        if self.coef is None:
+        if self._built.coef is None:
             return None
         t = t.detach()
         live = self.live()
@@ -614,7 +675,7 @@ class GridOpticalDepth(RayOpticalDepth):
         """``(Λ(t), σ(t))`` as :meth:`__call__` and :meth:`density` give them, from one segment
         lookup and one read of the cubics (σ without gradient)."""
         _check_rays_t(self.rays, t)
-        if self.coef is None:
+        if self._built.coef is None:
             return self(t), None
         live = self.live()
         if live is None:

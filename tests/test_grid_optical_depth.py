@@ -577,6 +577,59 @@ def test_rays_without_density_are_filled_in_to_the_bit(dtype):
 
 
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+@pytest.mark.parametrize("skip_empty_rays", [True, False])
+def test_invert_with_density_is_invert_then_with_density(dtype, skip_empty_rays):
+    """invert_with_density reads Λ and σ at the inverse's result from the segments the search
+    ended in (and takes Λ(near) when given): t, Λ, σ and Λ's gradient must equal invert then
+    with_density to the bit, for levels on flat stretches, at the total (t on the next
+    segment's start), beyond it (far), and on rays without density."""
+    import nvsbench.methods.fields.grid_optical_depth as G
+
+    r1, r2 = random_rays(40, seed=41), random_rays(16, seed=42, towards_box=False)
+    rays = Rays(
+        torch.cat([r1.origins, r2.origins]).to(dtype),
+        torch.cat([r1.directions, r2.directions]).to(dtype),
+    )
+    aabb = AABB.to(dtype)
+    near, far, _ = ray_aabb(rays.origins, rays.directions, aabb)
+    near = near.clamp_min(0.0)
+    far = torch.maximum(far, near + 0.5)
+    base = zeroed_blocks(random_vertex_sigma((9, 9, 9), seed=12, floor=0.05)).to(dtype)
+    base[2, 3, 2] = 0.0  # a zero vertex inside a live block: flat stretches between segments
+    levels = torch.tensor([0.0, 0.05, 0.3, 0.5, 0.5, 0.9, 1.0, 1.0, 1.3], dtype=dtype)
+    searched = []
+    located = G._located
+
+    def spy(start, end, t, j, a_j, e_j):
+        out = located(start, end, t, j, a_j, e_j)
+        searched.append(int((out[0] != j).sum()))
+        return out
+
+    for with_near in (True, False):
+        out = []
+        for shared in (True, False):
+            v = base.clone().requires_grad_()
+            od = G.GridOpticalDepth(v, aabb, rays, skip_empty_rays=skip_empty_rays)
+            ends = od(torch.stack([near, far], dim=-1))
+            tau = ((ends[:, 1] - ends[:, 0]).detach()[:, None] * levels).contiguous()
+            if shared:
+                G._located = spy
+                try:
+                    lam_near = ends[:, 0].detach() if with_near else None
+                    t, lam, sigma = od.invert_with_density(tau, near, far, lam_near)
+                finally:
+                    G._located = located
+            else:
+                t = od.invert(tau, near, far)
+                lam, sigma = od.with_density(t)
+            (grad,) = torch.autograd.grad(lam.sum(), v)
+            out.append((t, lam.detach(), sigma, grad))
+        for a, b in zip(*out, strict=True):
+            assert torch.equal(a, b)
+    assert sum(searched) > 0  # some results left the segment their search ended in
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
 def test_with_density_is_lambda_and_density_from_one_lookup(dtype):
     """with_density(t) returns exactly what __call__ and density return, Λ's gradient
     included, at t before the origin, on segment ends, in empty stretches and past the box."""

@@ -153,6 +153,18 @@ class RayOpticalDepth(ABC):
         samples; a structure may answer both from one lookup."""
         return self(t), self.density(t)
 
+    def invert_with_density(
+        self, tau: Tensor, near: Tensor, far: Tensor, lam_near: Tensor | None = None
+    ) -> tuple[Tensor, Tensor, Tensor | None]:
+        """``(t, Λ(t), σ(t))``: :meth:`invert`, then :meth:`with_density` at its result, what
+        the implicit-function gradient needs. ``lam_near``: Λ(near) ``[n_rays]`` where the
+        caller has it (as :meth:`__call__` gives it), for a structure that can skip computing
+        it again; a structure may also reuse its inverse's lookups. Default: the two calls."""
+        with torch.no_grad():
+            t = self.invert(tau.detach(), near, far).detach()
+        lam, sigma = self.with_density(t)
+        return t, lam, sigma
+
     def invert(self, tau: Tensor, near: Tensor, far: Tensor) -> Tensor:
         """``t`` ``[n_rays, m]`` in ``[near, far]`` with Λ(t) - Λ(near) = τ (no gradient;
         the generalised inverse of :mod:`methods.numerics.bisection` on flat stretches).

@@ -432,6 +432,28 @@ def _segment_of(start: Tensor, end: Tensor, t: Tensor) -> tuple[Tensor, Tensor, 
     return k, torch.gather(start, 1, k), torch.gather(end, 1, k)
 
 
+def _located(start: Tensor, end: Tensor, t: Tensor, j: Tensor, a_j: Tensor, e_j: Tensor):
+    """:func:`_segment_of` for ``t`` near segments ``j`` (``a_j``, ``e_j`` their ends): ``j``
+    itself where start_j ≤ t < start_(j+1) (the rows are non-decreasing, so the search would
+    find it), the search on the other elements (t on the next segment's start, or clamped to
+    near or far)."""
+    m = start.shape[1]
+    after = torch.gather(start, 1, (j + 1).clamp_max(m - 1))
+    stays = (a_j <= t) & ((j == m - 1) | (after > t))
+    if bool(stays.all()):
+        return j, a_j, e_j
+    rows, cols = (~stays).nonzero(as_tuple=True)
+    t_off = t[rows, cols][:, None].contiguous()
+    k_off = torch.searchsorted(start.index_select(0, rows), t_off, right=True)[:, 0] - 1
+    k_off = k_off.clamp(0, m - 1)
+    off = (rows, cols)
+    return (
+        j.index_put(off, k_off),
+        a_j.index_put(off, start[rows, k_off]),
+        e_j.index_put(off, end[rows, k_off]),
+    )
+
+
 class SegmentCubics(NamedTuple):
     """The kept segments' cubics σ(u) = Σ_p c_p u^p: ``coef`` ``[K + 1, 4]``, one row per kept
     segment and a zero row last, and ``slot`` ``[n, m]``, the row of each place of the packed
@@ -477,10 +499,17 @@ def _density(start: Tensor, end: Tensor, coef: SegmentCubics, t: Tensor) -> Tens
     return _sigma_in_segment(a_k, e_k, coef.detach().at(k), t)
 
 
-def _lam_and_density(start: Tensor, end: Tensor, cum: Tensor, coef: SegmentCubics, t: Tensor):
-    """``(Λ(t), σ(t))`` from one segment lookup and one read of the cubics (σ detached)."""
+def _lam_and_density(
+    start: Tensor, end: Tensor, cum: Tensor, coef: SegmentCubics, t: Tensor, found=None
+):
+    """``(Λ(t), σ(t))`` from one segment lookup and one read of the cubics (σ detached).
+    ``found``: ``(j, start_j, end_j)``, where the inverse that gave ``t`` ended its search
+    (:func:`_located` checks it and searches only where ``t`` left that segment)."""
     clamped = t.clamp_min(0.0)
-    k, a_k, e_k = _segment_of(start, end, clamped)
+    if found is None:
+        k, a_k, e_k = _segment_of(start, end, clamped)
+    else:
+        k, a_k, e_k = _located(start, end, clamped, *found)
     c = coef.at(k)
     lam = _lam_in_segment(cum, k, a_k, e_k, c, clamped)
     with torch.no_grad():
@@ -697,25 +726,57 @@ class GridOpticalDepth(RayOpticalDepth):
             Where σ is 0 on a stretch Λ is flat and the smallest such ``t`` is returned.
         """
         _check_rays_t(self.rays, tau, "tau")
+        return self._invert_rows(tau, near, far, None)[0]
+
+    def invert_with_density(
+        self, tau: Tensor, near: Tensor, far: Tensor, lam_near: Tensor | None = None
+    ) -> tuple[Tensor, Tensor, Tensor | None]:
+        """``t = invert(tau, near, far)`` and ``with_density(t)``, the same values to the bit:
+        Λ and σ at ``t`` are read from the segments the inverse ended in (searched again only
+        where ``t`` left them), and ``lam_near`` (Λ(near) ``[n_rays]`` as :meth:`__call__`
+        gives it), when passed, is not computed again."""
+        _check_rays_t(self.rays, tau, "tau")
+        if self._built.coef is None:
+            return super().invert_with_density(tau, near, far, lam_near)
+        t, found = self._invert_rows(tau, near, far, lam_near)
         live = self.live()
         if live is None:
-            return self._invert(self.start, self.end, self.cum, self.coef, tau, near, far)
+            lam, sigma = _lam_and_density(*self._built[:4], t, found)
+            return t, lam, sigma
+        lam, sigma = _lam_and_density(*live.structure, live.rows(t), found)
+        return t, live.fill(lam, t.shape), live.fill(sigma, t.shape)
+
+    @torch.no_grad()
+    def _invert_rows(self, tau, near, far, lam_near):
+        """:meth:`invert`, and where each live row's search ended (see :meth:`_invert`)."""
+        live = self.live()
+        if live is None:
+            return self._invert(*self._built[:4], tau, near, far, lam_near)
         # a ray without density: what the search below gives it (segment 0, [0, 0], t = 0,
         # or far where τ > Λ = 0), clamped to [near, far] alike
         t = torch.where(tau > 0, far[:, None].expand_as(tau), torch.zeros_like(tau))
         t = torch.minimum(torch.maximum(t, near[:, None]), far[:, None])
         i = live.idx
-        inv = self._invert(*live.structure, *(x.index_select(0, i) for x in (tau, near, far)))
-        return t.index_copy_(0, i, inv)
+        rows = [x.index_select(0, i) for x in (tau, near, far)]
+        inv, found = self._invert(
+            *live.structure, *rows, None if lam_near is None else lam_near.index_select(0, i)
+        )
+        return t.index_copy_(0, i, inv), found
 
-    def _invert(self, start, end, cum, coef, tau, near, far):
+    def _invert(self, start, end, cum, coef, tau, near, far, lam_near=None):
         """:meth:`invert` on the rays of ``start``, ``end``, ``cum``, ``coef`` (all of them, or
-        the live ones with their ``tau``, ``near``, ``far``)."""
+        the live ones with their ``tau``, ``near``, ``far``, ``lam_near``) → ``t`` and, for
+        the sparse structure, ``(j, start_j, end_j)``, the segment each search ended in (None
+        dense)."""
         vertex_sigma, aabb, rays = self.vertex_sigma.detach(), self.aabb, self.rays
         start, end, cum = start.detach(), end.detach(), cum.detach()
         coef = None if coef is None else coef.detach()
-        near_t = near.to(start.dtype)[:, None].clamp_min(0.0)
-        tau = tau + self._at(vertex_sigma, start, end, cum, coef, near_t)  # from the origin on
+        if lam_near is None:
+            near_t = near.to(start.dtype)[:, None].clamp_min(0.0)
+            lam_near = self._at(vertex_sigma, start, end, cum, coef, near_t)
+        else:
+            lam_near = lam_near.detach()[:, None]
+        tau = tau + lam_near  # from the origin on
         # Segment j covers [start_j, end_j]; take the first with cum[j + 1] >= tau (the packed
         # segments are known to lie in the box: nothing is re-tested here).
         j = torch.searchsorted(cum[:, 1:].contiguous(), tau.contiguous(), right=False)
@@ -744,7 +805,8 @@ class GridOpticalDepth(RayOpticalDepth):
         t = a + u * length
         # τ above the total along the ray: no solution, the ray ends at far.
         t = torch.where(tau > cum[:, -1:], far[:, None].expand_as(t), t)
-        return torch.minimum(torch.maximum(t, near[:, None]), far[:, None])
+        t = torch.minimum(torch.maximum(t, near[:, None]), far[:, None])
+        return t, None if coef is None else (j, a, b)
 
 
 def _safeguarded_newton(s, target, tol):

@@ -233,6 +233,20 @@ class ExactOpacity(OpacitySource):
         lam, sigma = self.along.with_density(t)
         return lam - self.lam_near[:, None], self._field_sigma(t, sigma)
 
+    def place(self, frac: Tensor) -> Tensor:
+        """:meth:`OpacitySource.place`, with the inverse and Λ, σ at its result from one call
+        (:meth:`~methods.fields.base.RayOpticalDepth.invert_with_density`: the same values;
+        a structure may reuse the inverse's lookups and Λ(near))."""
+        tau = levels_to_tau(frac, self.lam_far)
+        if not _needs_grad(self.field, tau):
+            return self.invert(tau.detach())
+        t0, lam, sigma = self.along.invert_with_density(
+            tau.detach(), self.near, self.far, lam_near=self.lam_near.detach()
+        )
+        self.optical_depth_calls += 1
+        lam, sigma = lam - self.lam_near[:, None], self._field_sigma(t0, sigma)
+        return attach_ift_gradient(t0, lam, tau, sigma, floor=self.sigma_floor)
+
     def sigma_with_graph(self, t: Tensor, field_sigma: Tensor) -> Tensor:
         return field_sigma  # Λ is the exact integral of the field's own σ
 

@@ -525,6 +525,21 @@ def test_newton_on_numpy_is_the_loop_on_tensors_to_the_bit():
         assert float((on_numpy != u0).float().mean()) > 0.3  # it iterated
 
 
+def rays_some_missing(n_hit, n_any, seeds, dtype):
+    """``n_hit`` rays towards the box and ``n_any`` in random directions (some miss it), in
+    ``dtype``, with the box ``aabb`` and their bounds ``near`` (≥ 0) and ``far`` (a stretch of
+    at least 0.5 for the rays that miss the box too)."""
+    r1, r2 = random_rays(n_hit, seed=seeds[0]), random_rays(n_any, seed=seeds[1], towards_box=False)
+    rays = Rays(
+        torch.cat([r1.origins, r2.origins]).to(dtype),
+        torch.cat([r1.directions, r2.directions]).to(dtype),
+    )
+    aabb = AABB.to(dtype)
+    near, far, _ = ray_aabb(rays.origins, rays.directions, aabb)
+    near = near.clamp_min(0.0)
+    return rays, aabb, near, torch.maximum(far, near + 0.5)
+
+
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
 def test_rays_without_density_are_filled_in_to_the_bit(dtype):
     """Rays that cross no voxel with a non-zero corner get no row and are not queried (their Λ
@@ -534,15 +549,7 @@ def test_rays_without_density_are_filled_in_to_the_bit(dtype):
     grid of zeros, where no ray has density."""
     from nvsbench.methods.fields.grid_optical_depth import GridOpticalDepth
 
-    r1, r2 = random_rays(40, seed=33), random_rays(24, seed=34, towards_box=False)
-    rays = Rays(
-        torch.cat([r1.origins, r2.origins]).to(dtype),
-        torch.cat([r1.directions, r2.directions]).to(dtype),
-    )
-    aabb = AABB.to(dtype)
-    near, far, _ = ray_aabb(rays.origins, rays.directions, aabb)
-    near = near.clamp_min(0.0)
-    far = torch.maximum(far, near + 0.5)  # rays that miss the box get a stretch too
+    rays, aabb, near, far = rays_some_missing(40, 24, (33, 34), dtype)
     base = zeroed_blocks(random_vertex_sigma((9, 9, 9), seed=9, floor=0.05)).to(dtype)
     for grid in (base, torch.zeros_like(base)):
         out = []
@@ -585,15 +592,7 @@ def test_invert_with_density_is_invert_then_with_density(dtype, skip_empty_rays)
     segment's start), beyond it (far), and on rays without density."""
     import nvsbench.methods.fields.grid_optical_depth as G
 
-    r1, r2 = random_rays(40, seed=41), random_rays(16, seed=42, towards_box=False)
-    rays = Rays(
-        torch.cat([r1.origins, r2.origins]).to(dtype),
-        torch.cat([r1.directions, r2.directions]).to(dtype),
-    )
-    aabb = AABB.to(dtype)
-    near, far, _ = ray_aabb(rays.origins, rays.directions, aabb)
-    near = near.clamp_min(0.0)
-    far = torch.maximum(far, near + 0.5)
+    rays, aabb, near, far = rays_some_missing(40, 16, (41, 42), dtype)
     base = zeroed_blocks(random_vertex_sigma((9, 9, 9), seed=12, floor=0.05)).to(dtype)
     base[2, 3, 2] = 0.0  # a zero vertex inside a live block: flat stretches between segments
     levels = torch.tensor([0.0, 0.05, 0.3, 0.5, 0.5, 0.9, 1.0, 1.0, 1.3], dtype=dtype)

@@ -533,9 +533,9 @@ class _Structure(NamedTuple):
 
 class _LiveRows(NamedTuple):
     """:meth:`GridOpticalDepth.live`: the rays with a kept segment, ``idx`` ``[n_live]``, and
-    their rows of the structure."""
+    their rows of the structure (``idx`` None: a row for every ray, in order)."""
 
-    idx: Tensor
+    idx: Tensor | None
     start: Tensor
     end: Tensor
     cum: Tensor
@@ -546,11 +546,14 @@ class _LiveRows(NamedTuple):
         return self.start, self.end, self.cum, self.coef
 
     def rows(self, t: Tensor) -> Tensor:
-        """The live rays' rows of ``t`` ``[n_rays, q]``."""
-        return t.index_select(0, self.idx)
+        """The structure's rows of ``t`` ``[n_rays, q]`` (``t`` itself where ``idx`` is None:
+        a row for every ray)."""
+        return t if self.idx is None else t.index_select(0, self.idx)
 
     def fill(self, values: Tensor, shape) -> Tensor:
-        """``[n_rays, q]``: ``values`` (the live rays' rows) in place, 0 elsewhere."""
+        """``[n_rays, q]``: ``values`` (the structure's rows) in place, 0 elsewhere."""
+        if self.idx is None:
+            return values
         return values.new_zeros(shape).index_copy(0, self.idx, values)
 
 
@@ -609,8 +612,13 @@ class GridOpticalDepth(RayOpticalDepth):
         it gets no row, and the queries fill its values in instead of computing them. On a
         trained scene that is most rays that miss the object (about half of a lego_truck
         batch)."""
+        return None if self._built.rows is None else self._rows()
+
+    def _rows(self) -> _LiveRows:
+        """The built rows, whether for every ray (``idx`` None) or for the live ones only:
+        the queries compute on these and fill the rest in."""
         b = self._built
-        return None if b.rows is None else _LiveRows(b.rows, b.start, b.end, b.cum, b.coef)
+        return _LiveRows(b.rows, b.start, b.end, b.cum, b.coef)
 
     def _structure(self) -> tuple:
         """``(start, end, cum, coef)`` with a row for every ray: the built one, or the live
@@ -671,11 +679,8 @@ class GridOpticalDepth(RayOpticalDepth):
         to 0) → ``[n_rays, n]``, non-decreasing in ``t``."""
         _check_rays_t(self.rays, t)
         t = t.clamp_min(0.0)
-        live = self.live()
-        if live is None:
-            return self._at(self.vertex_sigma, self.start, self.end, self.cum, self.coef, t)
-        lam = self._at(self.vertex_sigma, *live.structure, t.index_select(0, live.idx))
-        return live.fill(lam, t.shape)
+        r = self._rows()
+        return r.fill(self._at(self.vertex_sigma, *r.structure, r.rows(t)), t.shape)
 
     def _at(self, vertex_sigma, start, end, cum, coef, t):
         # The last segment starting at or before t (segment 0 starts at the origin); past its
@@ -695,10 +700,8 @@ class GridOpticalDepth(RayOpticalDepth):
         if self._built.coef is None:
             return None
         t = t.detach()
-        live = self.live()
-        if live is None:
-            return _density(self.start, self.end, self.coef, t)
-        return live.fill(_density(live.start, live.end, live.coef, live.rows(t)), t.shape)
+        r = self._rows()
+        return r.fill(_density(r.start, r.end, r.coef, r.rows(t)), t.shape)
 
     def with_density(self, t: Tensor) -> tuple[Tensor, Tensor | None]:
         """``(Λ(t), σ(t))`` as :meth:`__call__` and :meth:`density` give them, from one segment
@@ -706,11 +709,9 @@ class GridOpticalDepth(RayOpticalDepth):
         _check_rays_t(self.rays, t)
         if self._built.coef is None:
             return self(t), None
-        live = self.live()
-        if live is None:
-            return _lam_and_density(self.start, self.end, self.cum, self.coef, t)
-        lam, sigma = _lam_and_density(*live.structure, live.rows(t))
-        return live.fill(lam, t.shape), live.fill(sigma, t.shape)
+        r = self._rows()
+        lam, sigma = _lam_and_density(*r.structure, r.rows(t))
+        return r.fill(lam, t.shape), r.fill(sigma, t.shape)
 
     @torch.no_grad()
     def invert(self, tau: Tensor, near: Tensor, far: Tensor) -> Tensor:
@@ -739,19 +740,16 @@ class GridOpticalDepth(RayOpticalDepth):
         if self._built.coef is None:
             return super().invert_with_density(tau, near, far, lam_near)
         t, found = self._invert_rows(tau, near, far, lam_near)
-        live = self.live()
-        if live is None:
-            lam, sigma = _lam_and_density(*self._built[:4], t, found)
-            return t, lam, sigma
-        lam, sigma = _lam_and_density(*live.structure, live.rows(t), found)
-        return t, live.fill(lam, t.shape), live.fill(sigma, t.shape)
+        r = self._rows()
+        lam, sigma = _lam_and_density(*r.structure, r.rows(t), found)
+        return t, r.fill(lam, t.shape), r.fill(sigma, t.shape)
 
     @torch.no_grad()
     def _invert_rows(self, tau, near, far, lam_near):
         """:meth:`invert`, and where each live row's search ended (see :meth:`_invert`)."""
         live = self.live()
         if live is None:
-            return self._invert(*self._built[:4], tau, near, far, lam_near)
+            return self._invert(*self._rows().structure, tau, near, far, lam_near)
         # a ray without density: what the search below gives it (segment 0, [0, 0], t = 0,
         # or far where τ > Λ = 0), clamped to [near, far] alike
         t = torch.where(tau > 0, far[:, None].expand_as(tau), torch.zeros_like(tau))

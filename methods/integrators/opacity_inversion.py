@@ -180,13 +180,18 @@ class OpacitySource:
         """``(self.lam(t), self.sigma(t))``, what the IFT gradient reads at the samples."""
         return self.lam(t), self.sigma(t)
 
+    def invert_and_read(self, tau: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """``t = invert(tau)`` (detached ``tau``) and :meth:`lam_and_sigma` at it, what
+        :meth:`place` needs for the IFT gradient; a source may take both from one lookup."""
+        t0 = self.invert(tau)
+        return (t0, *self.lam_and_sigma(t0.detach()))
+
     def place(self, frac: Tensor) -> Tensor:
         """Differentiable samples t = O^{-1}(frac·y_max) ``[n_rays, m]``."""
         tau = levels_to_tau(frac, self.lam_far)
-        t0 = self.invert(tau.detach())
         if not _needs_grad(self.field, tau):
-            return t0
-        lam, sigma = self.lam_and_sigma(t0.detach())
+            return self.invert(tau.detach())
+        t0, lam, sigma = self.invert_and_read(tau.detach())
         return attach_ift_gradient(t0, lam, tau, sigma, floor=self.sigma_floor)
 
 
@@ -233,19 +238,14 @@ class ExactOpacity(OpacitySource):
         lam, sigma = self.along.with_density(t)
         return lam - self.lam_near[:, None], self._field_sigma(t, sigma)
 
-    def place(self, frac: Tensor) -> Tensor:
-        """:meth:`OpacitySource.place`, with the inverse and Λ, σ at its result from one call
-        (:meth:`~methods.fields.base.RayOpticalDepth.invert_with_density`: the same values;
-        a structure may reuse the inverse's lookups and Λ(near))."""
-        tau = levels_to_tau(frac, self.lam_far)
-        if not _needs_grad(self.field, tau):
-            return self.invert(tau.detach())
+    def invert_and_read(self, tau: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """From one call (:meth:`~methods.fields.base.RayOpticalDepth.invert_with_density`,
+        the same values): a structure may reuse the inverse's lookups and Λ(near)."""
         t0, lam, sigma = self.along.invert_with_density(
-            tau.detach(), self.near, self.far, lam_near=self.lam_near.detach()
+            tau, self.near, self.far, lam_near=self.lam_near.detach()
         )
         self.optical_depth_calls += 1
-        lam, sigma = lam - self.lam_near[:, None], self._field_sigma(t0, sigma)
-        return attach_ift_gradient(t0, lam, tau, sigma, floor=self.sigma_floor)
+        return t0, lam - self.lam_near[:, None], self._field_sigma(t0, sigma)
 
     def sigma_with_graph(self, t: Tensor, field_sigma: Tensor) -> Tensor:
         return field_sigma  # Λ is the exact integral of the field's own σ

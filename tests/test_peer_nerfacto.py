@@ -66,3 +66,25 @@ def test_command_line_errors_are_one_line(tmp_path):
     )
     assert r.returncode == 2
     assert "no transforms_train.json" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_seed_everything_seeds_pythons_random(peer):
+    """nerfstudio orders its cached training images with Python's random.sample: a run repeats
+    only if that generator is seeded with numpy's and torch's."""
+    import random
+
+    import torch
+
+    def draws():
+        return random.sample(range(100), k=100), np.random.rand(3).tolist(), torch.rand(3).tolist()
+
+    peer.seed_everything(3)
+    first = draws()
+    random.seed(12345)  # whatever state the process was in
+    np.random.seed(12345)
+    torch.manual_seed(12345)
+    peer.seed_everything(3)
+    assert draws() == first
+    peer.seed_everything(4)
+    other = draws()
+    assert all(a != b for a, b in zip(other, first, strict=True))

@@ -15,12 +15,13 @@ It runs in its own virtual environment, because nerfstudio pins its own torch::
     PEER_ENV/bin/python bench/peers/nerfacto.py --data DATA --out peer_nerfacto.json
 
 It trains nerfacto's own training loop (its callbacks and optimisers, one ``train_iteration``
-per step) and, off the training clock, renders the test views at the evaluation steps
-(geometrically spaced, plus any ``--eval-at``; ``--eval-views`` of the test views at the
-intermediate ones, all at the last and wherever those first views reach the target). It
-prints a table (step, training seconds, rays/s, test PSNR, views scored) and writes it as
-JSON, with the training seconds at which the PSNR over all test views first reached
-``--target`` (25 dB by default).
+per step, with Python's, numpy's and torch's generators seeded, so that a run repeats loss for
+loss at one seed and thread count) and, off the training clock, renders the test views at the
+evaluation steps (geometrically spaced, plus any ``--eval-at``; ``--eval-views`` of the test
+views at the intermediate ones, all at the last and wherever those first views reach the
+target). It prints a table (step, training seconds, rays/s, test PSNR, views scored) and
+writes it as JSON, with the training seconds at which the PSNR over all test views first
+reached ``--target`` (25 dB by default).
 
 The settings are nerfacto's, with the changes its documentation gives for Blender scenes
 (white background, no scene contraction, uniform initial proposal sampling, fixed near/far, no
@@ -34,6 +35,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import random
 import sys
 import time
 from pathlib import Path
@@ -85,6 +87,18 @@ def first_reach(curve: list[dict], key: str, target: float) -> float | None:
         if row[key] >= target:
             return row["train_s"]
     return None
+
+
+def seed_everything(seed: int) -> None:
+    """Seed every generator a nerfacto run draws from. Python's ``random`` is one of them:
+    nerfstudio's data loader caches the training images in a ``random.sample`` order, and the
+    pixel sampler indexes that stack, so without it two runs at one seed train on different
+    batches from the first step (nerfstudio's own ``ns-train`` seeds it too)."""
+    import torch
+
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
 
 
 def eval_steps(total: int, points: int, extra=()) -> list[int]:
@@ -160,16 +174,20 @@ def test_views(config) -> tuple[object, list[np.ndarray]]:
 
 
 def render_views(pipeline, cameras, n_views: int) -> list[np.ndarray]:
-    """The first ``n_views`` test views rendered, quantised on white."""
+    """The first ``n_views`` test views rendered, quantised on white. The generators' states
+    are restored afterwards, so that where the evaluations fall cannot change the training."""
     import torch
 
+    py_state, np_state = random.getstate(), np.random.get_state()
     pipeline.eval()
     preds = []
-    with torch.no_grad():
+    with torch.random.fork_rng(devices=[]), torch.no_grad():
         for i in range(n_views):
             outputs = pipeline.model.get_outputs_for_camera(cameras[i : i + 1])
             preds.append(quantize_uint8(outputs["rgb"].cpu().numpy()))
     pipeline.train()
+    random.setstate(py_state)
+    np.random.set_state(np_state)
     return preds
 
 
@@ -196,8 +214,7 @@ def run(args) -> dict:
     torchmetrics.image.lpip.LearnedPerceptualImagePatchSimilarity = _NoLPIPS
 
     torch.set_num_threads(args.threads)
-    torch.manual_seed(args.seed)
-    np.random.seed(args.seed)
+    seed_everything(args.seed)
     config = build_config(args.data, args.work, args.steps, args.near, args.far, args.scale)
     cameras, gts = test_views(config)
     trainer = config.setup(local_rank=0, world_size=1)

@@ -447,6 +447,9 @@ def provenance(records: list[dict]) -> str:
     devices = sorted({(r.get("machine") or {}).get("device", "?") for r in records})
     procs = sorted({(r.get("machine") or {}).get("processor", "?") for r in records})
     threads = sorted({str((r.get("machine") or {}).get("torch_threads", "?")) for r in records})
+    caps = sorted(
+        {c for r in records if (c := (r.get("machine") or {}).get("cpu_capability")) is not None}
+    )
     protos = sorted(
         {(r.get("protocol") or {}).get("name", "?") for r in records if r["status"] == STATUS_OK}
     )
@@ -466,7 +469,7 @@ def provenance(records: list[dict]) -> str:
             else " (committed code, no local changes)"
         ),
         f"- device: {', '.join(devices)}; processor: {', '.join(procs)}; torch threads: "
-        f"{', '.join(threads)}",
+        f"{', '.join(threads)}" + (f"; torch CPU kernels: {', '.join(caps)}" if caps else ""),
         "- versions: " + ", ".join(f"{k} {val}" for k, val in v.items() if val),
         "- datasets (scene, sha256 of its files): " + ", ".join(datasets),
     ]

@@ -295,6 +295,10 @@ def machine_info(device: str) -> dict:
         "processor": platform.processor() or platform.machine(),
         "cpu_count": os.cpu_count(),
         "torch_threads": torch.get_num_threads(),
+        # the vector width torch's CPU kernels dispatch to (e.g. AVX2, AVX512; the environment
+        # variable ATEN_CPU_CAPABILITY lowers it): some kernels round differently at another
+        # width, so numbers repeat only at the same capability
+        "cpu_capability": torch.backends.cpu.get_cpu_capability(),
     }
     if device.startswith("cuda") and torch.cuda.is_available():
         info["gpu"] = torch.cuda.get_device_name(0)

@@ -149,6 +149,27 @@ def test_provenance_names_the_commit_and_whether_the_code_was_committed(tmp_path
     assert "datasets (scene, sha256 of its files): toy ?" in text  # the record names none
 
 
+def test_provenance_names_the_cpu_kernels_the_records_ran_on(tmp_path):
+    """The vector width of torch's CPU kernels changes the last bits of some results, so a
+    report says which the records ran on (records from before it was recorded name none)."""
+    import json
+
+    import torch
+
+    from nvsbench.bench.results import machine_info
+
+    assert machine_info("cpu")["cpu_capability"] == torch.backends.cpu.get_cpu_capability()
+    results = tmp_path / "results"
+    for i, (field, cap) in enumerate([("nerf", "AVX2"), ("dvgo", "AVX512"), ("ngp", None)]):
+        path = make_record(results, field, "quadrature", 20.0 + i)
+        rec = json.loads(path.read_text())
+        rec.setdefault("machine", {})["cpu_capability"] = cap
+        path.write_text(json.dumps(rec))
+    out = tmp_path / "p.md"
+    report.main([str(results), "-o", str(out)])
+    assert "; torch CPU kernels: AVX2, AVX512\n" in out.read_text()
+
+
 def test_provenance_names_each_scenes_dataset_files(tmp_path):
     """Records state the sha256 over their dataset's files; a report on records from two
     generations of one scene lists both."""

@@ -75,22 +75,23 @@ def test_seed_everything_seeds_pythons_random(peer):
 
     import torch
 
+    from nvsbench.bench.train import frozen_rng
+
     def draws():
         return random.sample(range(100), k=100), np.random.rand(3).tolist(), torch.rand(3).tolist()
 
-    saved = random.getstate(), np.random.get_state(), torch.get_rng_state()
-    try:
-        peer.seed_everything(3)
-        first = draws()
-        random.seed(12345)  # whatever state the process was in
-        np.random.seed(12345)
-        torch.manual_seed(12345)
-        peer.seed_everything(3)
-        assert draws() == first
-        peer.seed_everything(4)
-        other = draws()
-        assert all(a != b for a, b in zip(other, first, strict=True))
-    finally:  # the other tests see the generators as they were
-        random.setstate(saved[0])
-        np.random.set_state(saved[1])
-        torch.set_rng_state(saved[2])
+    saved = random.getstate()
+    try:  # the other tests see the generators as they were
+        with frozen_rng(torch.device("cpu")):
+            peer.seed_everything(3)
+            first = draws()
+            random.seed(12345)  # whatever state the process was in
+            np.random.seed(12345)
+            torch.manual_seed(12345)
+            peer.seed_everything(3)
+            assert draws() == first
+            peer.seed_everything(4)
+            other = draws()
+            assert all(a != b for a, b in zip(other, first, strict=True))
+    finally:
+        random.setstate(saved)

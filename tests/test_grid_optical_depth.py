@@ -359,6 +359,62 @@ def test_block_pass_keeps_every_segment_of_a_sparse_grid(dtype, block, monkeypat
     assert built.segments == 1 + max(map(len, ref))
 
 
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_numpy_route_of_the_build_is_the_torch_route_to_the_bit(dtype, monkeypatch):
+    """On the CPU the candidates' selection, sort and midpoint tests run on numpy views
+    (``_on_numpy``); elsewhere on tensors. On a sparse grid with rays grazing block planes,
+    through vertices, from inside the box and missing it, both routes must give the same
+    structure (starts, ends, Λ, cubics, rows), Λ's gradient and inverse, to the bit."""
+    from nvsbench.methods.fields import grid_optical_depth as G
+
+    aabb = torch.tensor([[0.0, 0.0, 0.0], [1.0, 1.0, 1.0]], dtype=dtype)
+    g = torch.Generator().manual_seed(12)
+    v = torch.zeros(33, 33, 33, dtype=torch.float64)
+    live = torch.rand(33, 33, 33, generator=g) > 0.98
+    v[live] = 0.5 + torch.rand(int(live.sum()), generator=g, dtype=torch.float64)
+    v[8, 8:17, 16] = 1.0
+    v = v.to(dtype)
+    r = random_rays(80, seed=43)
+    far_rays = random_rays(20, seed=44, towards_box=False)
+    grazing = grazing_rays(dtype)
+    rays = Rays(
+        torch.cat([0.5 + r.origins.to(dtype) / 3.0, far_rays.origins.to(dtype), grazing.origins]),
+        torch.cat([r.directions.to(dtype), far_rays.directions.to(dtype), grazing.directions]),
+    )
+    near, far, _ = ray_aabb(rays.origins, rays.directions, aabb)
+    near = near.clamp_min(0.0)
+    far = torch.maximum(far, near + 0.5)
+    out = []
+    for numpy_route in (True, False):
+        monkeypatch.setattr(G, "_on_numpy", lambda x, on=numpy_route: on)
+        vv = v.clone().requires_grad_()
+        od = G.GridOpticalDepth(vv, aabb, rays)
+        t = near[:, None] + (far - near)[:, None] * torch.linspace(0, 1, 9, dtype=dtype)
+        lam = od(t)
+        (grad,) = torch.autograd.grad(lam.sum(), vv)
+        tau = (od(far[:, None]) - od(near[:, None])).detach() * torch.tensor(
+            [0.2, 0.7], dtype=dtype
+        )
+        b = od._built
+        out.append(
+            (
+                b.start,
+                b.end,
+                b.cum.detach(),
+                b.coef.coef.detach(),
+                b.coef.slot,
+                b.rows,
+                b.last,
+                lam.detach(),
+                grad,
+                od.invert(tau, near, far),
+            )
+        )
+    assert out[0][5] is not None and 20 < out[0][5].numel() < len(rays)  # some rays empty
+    for a, b in zip(*out, strict=True):
+        assert a.dtype == b.dtype and torch.equal(a, b)
+
+
 def nonzero_voxels_vertices(v):
     """Vertices that are a corner of some voxel with a non-zero corner."""
     from nvsbench.methods.encodings.vertex_mask import vertex_mask_from_voxels

@@ -121,9 +121,24 @@ def _box_candidates(rays: Rays, aabb: Tensor, occupied: Tensor) -> tuple[Tensor,
     return *_select_sorted(parts, lo - margin, hi + margin), last
 
 
+def _on_numpy(x: Tensor) -> bool:
+    """Whether the build's passes over candidates run on numpy views of ``x``'s arrays: on
+    the CPU, where numpy's comparisons, selections and sorts of these flat arrays are faster
+    than torch's, with the same values (tests switch it off to compare the two routes)."""
+    return x.device.type == "cpu"
+
+
 def _select_sorted(parts: list[Tensor], lo: Tensor, hi: Tensor) -> tuple[Tensor, Tensor]:
     """The entries of ``parts`` (``[n, R_axis]`` each) in ``[lo, hi]`` ``[n]``, flat and sorted
-    by row, then by value: (values ``[N]``, row ``[N]``)."""
+    by row, then by value: (values ``[N]``, row ``[N]``). On the CPU in float32 by numpy
+    (:func:`_select_sorted_numpy`, the same values)."""
+    if _on_numpy(lo) and all(s.dtype == torch.float32 for s in (lo, hi, *parts)):
+        return _select_sorted_numpy(parts, lo, hi)
+    return _select_sorted_torch(parts, lo, hi)
+
+
+def _select_sorted_torch(parts: list[Tensor], lo: Tensor, hi: Tensor) -> tuple[Tensor, Tensor]:
+    """:func:`_select_sorted` by torch operations (any device and dtype)."""
     rows = torch.arange(lo.shape[0], device=lo.device)
     t, ray = [], []
     for s in parts:  # each axis's candidates flat, row-major (by ray); the sort interleaves them
@@ -177,12 +192,19 @@ def _occupied_stretch(
     ]
     t, t_ray = _select_sorted(coarse, lo, hi)
     a, b, ray = t[:-1], t[1:], t_ray[:-1]
-    index, _ = _voxel_indices(rays, aabb, res, ray, 0.5 * (a + b))
+    index, inside = _voxel_indices(rays, aabb, res, ray, 0.5 * (a + b))  # inside: unused
     blocks = tuple(-(-(r - 1) // BLOCK) for r in res)
-    flat = torch.zeros_like(a)  # block indices are exact in floats (below 2^24 blocks)
-    for i, nb in zip(index, blocks, strict=True):
-        flat = flat * nb + (i / BLOCK).floor_()
-    live = (b > a) & (ray == t_ray[1:]) & marked.index_select(0, flat.long())
+    if isinstance(inside, np.ndarray):  # on the CPU, numpy: the same operations
+        flat = np.zeros_like(index[0])  # block indices are exact in floats (below 2^24)
+        for i, nb in zip(index, blocks, strict=True):
+            flat = flat * nb + np.floor(i / BLOCK)
+        in_marked = torch.from_numpy(marked.numpy()[flat.astype(np.int64)])
+        live = (b > a) & (ray == t_ray[1:]) & in_marked
+    else:
+        flat = torch.zeros_like(a)  # block indices are exact in floats (below 2^24 blocks)
+        for i, nb in zip(index, blocks, strict=True):
+            flat = flat * nb + (i / BLOCK).floor_()
+        live = (b > a) & (ray == t_ray[1:]) & marked.index_select(0, flat.long())
     n = lo.shape[0]
     start = lo.new_full((n,), math.inf).scatter_reduce_(
         0, ray, torch.where(live, a, math.inf), "amin"
@@ -193,16 +215,39 @@ def _occupied_stretch(
     return start, end
 
 
+def _select_sorted_numpy(parts: list[Tensor], lo: Tensor, hi: Tensor) -> tuple[Tensor, Tensor]:
+    """:func:`_select_sorted` for float32 CPU tensors, in numpy: the same comparisons, the
+    same selection in the same order and the same (ray, bits of t) keys as
+    :func:`_select_sorted_torch` and :func:`_sort_by_ray`, so the same arrays. numpy's
+    comparisons and boolean selection on these ``[n, R]`` arrays take about a third of
+    torch's (``masked_select`` and ``repeat_interleave``): on a training batch of ours_grid
+    (210,000 candidates out of 3 × 4096 × 65 crossings) 5.7 ms for select and sort, against
+    10.2 ms."""
+    lo_, hi_ = lo.detach().numpy()[:, None], hi.detach().numpy()[:, None]
+    row_keys = np.arange(lo_.shape[0], dtype=np.int64) << 32
+    keys = []
+    for s in parts:  # as in the torch version: each axis's candidates flat, by ray
+        v = s.detach().numpy()
+        cand = (v >= lo_) & (v <= hi_)
+        bits = (v[cand] + np.float32(0.0)).view(np.int32).astype(np.int64)
+        keys.append(np.repeat(row_keys, cand.sum(axis=1)) | bits)
+    keys = np.sort(np.concatenate(keys), kind="stable")  # see _sort_by_ray
+    t = (keys & 0xFFFFFFFF).astype(np.int32).view(np.float32)
+    return torch.from_numpy(t), torch.from_numpy(keys >> 32)
+
+
 def _sort_by_ray(t: Tensor, ray: Tensor) -> tuple[Tensor, Tensor]:
     """``t`` ``[N]`` (≥ 0) and its ``ray`` ``[N]`` sorted by ray, then by ``t``."""
     if t.dtype == torch.float32:
         # one sort of int64 keys (ray, bits of t): the bits of a non-negative float order as
-        # the float does (t + 0.0 turns -0.0 into +0.0). Only the sorted keys are needed: on
-        # the CPU numpy's sort gives them about 2x faster than torch.sort, which also
-        # computes the permutation.
+        # the float does (t + 0.0 turns -0.0 into +0.0). Only the sorted keys are needed
+        # (torch.sort also computes the permutation), and any sort gives the same array. The
+        # keys come as one ray-major run per axis, each ray's stretch of it monotone in t:
+        # on the CPU numpy's stable sort (timsort, which merges such runs) takes 3.0 ms for
+        # 210,000 keys of a training batch, its quicksort 14.9 ms and torch.sort ~6 ms.
         keys = (ray << 32) | (t + 0.0).view(torch.int32).to(torch.int64)
         if keys.device.type == "cpu":
-            keys = torch.from_numpy(np.sort(keys.numpy()))
+            keys = torch.from_numpy(np.sort(keys.numpy(), kind="stable"))
         else:
             keys = torch.sort(keys).values
         return (keys & 0xFFFFFFFF).to(torch.int32).view(torch.float32), keys >> 32
@@ -222,23 +267,44 @@ def _voxel_indices(rays: Rays, aabb: Tensor, res, ray: Tensor, t: Tensor):
     """The voxel of points ``t`` ``[N]`` on rays ``ray`` ``[N]``, axis by axis: its index along
     each axis (float, floored and clamped to the grid, so u = 1 belongs to the last voxel),
     and whether the point lies in the box. In the box's unit coordinates (the ray's, not the
-    points', so one multiply-add per axis)."""
-    od = _unit_rays(rays, aabb).index_select(0, ray)
-    inside = torch.ones_like(t, dtype=torch.bool)
+    points', so one multiply-add per axis).
+
+    On the CPU the results are numpy arrays, elsewhere tensors. The multiply-add is torch's
+    ``addcmul`` on both (a fused multiply-add, rounded once, which numpy has no operation
+    for), on contiguous columns gathered one by one; the comparisons, floor and clamp after
+    it are the same IEEE operations in numpy, which runs them in about half of torch's time
+    on these ``[N]`` arrays (210,000 candidates of a training batch: 4.3 -> 2.4 ms)."""
+    cols = _unit_rays(rays, aabb).t().contiguous()  # [6, n]
+    on_numpy = _on_numpy(t)
+    inside = np.ones(t.shape, dtype=bool) if on_numpy else torch.ones_like(t, dtype=torch.bool)
     index = []
     for axis, r in enumerate(res):
-        u = torch.addcmul(od[:, axis], t, od[:, 3 + axis])
-        inside &= (u >= 0.0) & (u <= 1.0)
-        index.append((u * (r - 1)).floor_().clamp_(0, r - 2))
+        o, d = cols[axis].index_select(0, ray), cols[3 + axis].index_select(0, ray)
+        u = torch.addcmul(o, t, d)
+        if on_numpy:
+            u = u.numpy()
+            inside &= (u >= 0.0) & (u <= 1.0)
+            i = np.floor(u * u.dtype.type(r - 1), out=u)
+            index.append(np.clip(i, 0, r - 2, out=i))
+        else:
+            inside &= (u >= 0.0) & (u <= 1.0)
+            index.append((u * (r - 1)).floor_().clamp_(0, r - 2))
     return index, inside
 
 
 def _kept_segments(occupied: Tensor, aabb: Tensor, rays: Rays, ray: Tensor, a: Tensor, b: Tensor):
     """Bool ``[N]``: candidate segment ``[a, b]`` (of ray ``ray``) has non-zero length and its
     midpoint lies in the box, in a voxel of ``occupied`` (bool ``[Rx-1, Ry-1, Rz-1]``); and
-    that voxel's index along each axis (3 float ``[N]``, meaningless where not kept)."""
+    that voxel's index along each axis (3 float ``[N]``, meaningless where not kept). On the
+    CPU by numpy after the multiply-add (see :func:`_voxel_indices`)."""
     res = tuple(v + 1 for v in occupied.shape)
     index, inside = _voxel_indices(rays, aabb, res, ray, 0.5 * (a + b))
+    if isinstance(inside, np.ndarray):
+        flat = np.zeros(inside.shape, dtype=np.int32)
+        for i, r in zip(index, res, strict=True):
+            flat = flat * (r - 1) + i.astype(np.int32)
+        keep = (b.numpy() > a.numpy()) & inside & occupied.reshape(-1).numpy()[flat]
+        return torch.from_numpy(keep), [torch.from_numpy(i) for i in index]
     # the flat index in int32 (exact below 2^31 voxels), one conversion per axis
     flat = torch.zeros_like(ray, dtype=torch.int32)
     for i, r in zip(index, res, strict=True):
@@ -827,7 +893,7 @@ def _safeguarded_newton(s, target, tol):
     total = p[0] + p[1] + p[2] + p[3]
     u = (target / total.clamp_min(torch.finfo(target.dtype).tiny)).clamp(0.0, 1.0)
     state = [x.detach().reshape(-1) for x in (u, *p, *s, target, tol)]
-    return _newton_loop(state, on_numpy=u.device.type == "cpu").view(u.shape)
+    return _newton_loop(state, on_numpy=_on_numpy(u)).view(u.shape)
 
 
 def _newton_loop(state: list[Tensor], on_numpy: bool) -> Tensor:

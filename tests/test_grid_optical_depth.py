@@ -470,11 +470,16 @@ def test_segment_cubics_are_the_trilinear_density_along_the_segment():
     assert GridOpticalDepth(v, AABB, rays, sparse=False).density(ts) is None
 
 
-def test_segment_cubic_gradient_is_autograds_to_the_bit():
+@pytest.mark.parametrize("numpy_route", [True, False])
+def test_segment_cubic_gradient_is_autograds_to_the_bit(numpy_route, monkeypatch):
     """The segments' cubics from their 8 corner values have a hand-written backward: it
     passes gradcheck and equals, to the bit, autograd's gradient of the same interpolation
-    written with tensor slices (float32 and float64)."""
+    written with tensor slices (float32 and float64), on numpy views (the CPU's route) and
+    on tensors."""
+    from nvsbench.methods.fields import grid_optical_depth as G
     from nvsbench.methods.fields.grid_optical_depth import _CornerCubic
+
+    monkeypatch.setattr(G, "_on_numpy", lambda x: numpy_route)
 
     def plain(v, xa, xs, ya, ys, za, zs):  # x, then y, then z, on [k, 8] slices
         diff = v[:, 4:] - v[:, :4]

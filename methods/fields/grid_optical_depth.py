@@ -337,7 +337,11 @@ def segment_cubics(
     """
     res = vertex_sigma.shape
     od = _unit_rays(rays, aabb).index_select(0, ray)
-    corner = torch.zeros_like(ray)
+    on_numpy = _on_numpy(od)
+    if on_numpy:  # the same operations on numpy views (see _on_numpy)
+        od, a, b = od.numpy(), a.detach().numpy(), b.detach().numpy()
+        index = [i.numpy() for i in index]
+    corner = 0
     start, slope = [], []
     for axis in range(3):
         scale = res[axis] - 1
@@ -346,7 +350,11 @@ def segment_cubics(
         xi_b = (o_a + b * d_a) * scale - index[axis]
         start.append(xi_a)
         slope.append(xi_b - xi_a)
-        corner = corner * res[axis] + index[axis].long()
+        i = index[axis].astype(np.int64) if on_numpy else index[axis].long()
+        corner = corner * res[axis] + i
+    if on_numpy:
+        corner = torch.from_numpy(corner)
+        start, slope = [torch.from_numpy(x) for x in start], [torch.from_numpy(x) for x in slope]
     ry, rz = res[1], res[2]
     offsets = torch.tensor(
         [dx * ry * rz + dy * rz + dz for dx in (0, 1) for dy in (0, 1) for dz in (0, 1)],
@@ -366,49 +374,62 @@ class _CornerCubic(torch.autograd.Function):
     the very products and sums autograd forms from the forward (each intermediate's gradient
     is a sum of at most two terms, so their order does not matter and the gradient is the
     same to the bit), without the graph of ~40 small operations and the zero-filled
-    gradients of its slices. Both work column by column (``[k]`` each), writing the last
-    operation of each output column in place, so nothing is transposed."""
+    gradients of its slices. Both work column by column (``[k]`` each) with the arithmetic
+    operators only, so the same code runs on tensors and, on the CPU, on numpy views of them
+    (:func:`_on_numpy`; the same IEEE operations, about twice as fast on these columns)."""
 
     @staticmethod
     def forward(ctx, v, xa, xs, ya, ys, za, zs):
         ctx.save_for_backward(xa, xs, ya, ys, za, zs)
-        # along x: e(u) = e0 + e1 u for the 4 (dy, dz) edges j = 2 dy + dz
-        diff = [v[:, 4 + j] - v[:, j] for j in range(4)]
-        e0 = [v[:, j] + diff[j] * xa for j in range(4)]
-        e1 = [diff[j] * xs for j in range(4)]
-        # along y: g = e(dy=0) + (e(dy=1) - e(dy=0)) (η_a + η' u), a quadratic for dz = 0, 1
-        d0 = [e0[2 + z] - e0[z] for z in (0, 1)]
-        d1 = [e1[2 + z] - e1[z] for z in (0, 1)]
-        g0 = [e0[z] + d0[z] * ya for z in (0, 1)]
-        g1 = [e1[z] + d0[z] * ys + d1[z] * ya for z in (0, 1)]
-        g2 = [d1[z] * ys for z in (0, 1)]
-        # along z: σ = g(dz=0) + (g(dz=1) - g(dz=0)) (ζ_a + ζ' u), the cubic
-        h0, h1, h2 = g0[1] - g0[0], g1[1] - g1[0], g2[1] - g2[0]
-        out = v.new_empty(v.shape[0], 4)
-        torch.add(g0[0], h0 * za, out=out[:, 0])
-        torch.add(g1[0] + h0 * zs, h1 * za, out=out[:, 1])
-        torch.add(g2[0] + h1 * zs, h2 * za, out=out[:, 2])
-        torch.mul(h2, zs, out=out[:, 3])
-        return out
+        return _columns_op(_corner_cubic_columns, v, xa, xs, ya, ys, za, zs)
 
     @staticmethod
     def backward(ctx, grad):
-        xa, xs, ya, ys, za, zs = ctx.saved_tensors
-        c0, c1, c2, c3 = grad.unbind(1)
-        # the cubic's terms → h (the dz-differences) → g (the two quadratics)
-        h0, h1, h2 = c1 * zs + c0 * za, c2 * zs + c1 * za, c3 * zs + c2 * za
-        g0, g1, g2 = (c0 - h0, h0), (c1 - h1, h1), (c2 - h2, h2)
-        # g → the dy-differences d and the edges e
-        d0 = [g0[z] * ya + g1[z] * ys for z in (0, 1)]
-        d1 = [g1[z] * ya + g2[z] * ys for z in (0, 1)]
-        e0 = [g0[0] - d0[0], g0[1] - d0[1], d0[0], d0[1]]
-        e1 = [g1[0] - d1[0], g1[1] - d1[1], d1[0], d1[1]]
-        # e → the dx-differences → the corners
-        out = grad.new_empty(grad.shape[0], 8)
-        for j in range(4):
-            diff = torch.add(e0[j] * xa, e1[j] * xs, out=out[:, 4 + j])
-            torch.sub(e0[j], diff, out=out[:, j])
-        return out, None, None, None, None, None, None
+        if torch.is_grad_enabled():  # a graph of the backward asked for: tensors only
+            return _corner_cubic_grad_columns(grad, *ctx.saved_tensors), *(None,) * 6
+        return _columns_op(_corner_cubic_grad_columns, grad, *ctx.saved_tensors), *(None,) * 6
+
+
+def _columns_op(op, *tensors: Tensor) -> Tensor:
+    """``op`` (arrays → a list of ``[k]`` columns) on ``tensors``, the columns stacked to
+    ``[k, c]``: on numpy views on the CPU (:func:`_on_numpy`), else on the tensors."""
+    if _on_numpy(tensors[0]):
+        cols = op(*(t.detach().numpy() for t in tensors))
+        return torch.from_numpy(np.stack(cols, axis=1))
+    return torch.stack(op(*tensors), dim=1)
+
+
+def _corner_cubic_columns(v, xa, xs, ya, ys, za, zs) -> list:
+    """:class:`_CornerCubic`'s forward on arrays: the cubic's 4 coefficient columns."""
+    # along x: e(u) = e0 + e1 u for the 4 (dy, dz) edges j = 2 dy + dz
+    diff = [v[:, 4 + j] - v[:, j] for j in range(4)]
+    e0 = [v[:, j] + diff[j] * xa for j in range(4)]
+    e1 = [diff[j] * xs for j in range(4)]
+    # along y: g = e(dy=0) + (e(dy=1) - e(dy=0)) (η_a + η' u), a quadratic for dz = 0, 1
+    d0 = [e0[2 + z] - e0[z] for z in (0, 1)]
+    d1 = [e1[2 + z] - e1[z] for z in (0, 1)]
+    g0 = [e0[z] + d0[z] * ya for z in (0, 1)]
+    g1 = [e1[z] + d0[z] * ys + d1[z] * ya for z in (0, 1)]
+    g2 = [d1[z] * ys for z in (0, 1)]
+    # along z: σ = g(dz=0) + (g(dz=1) - g(dz=0)) (ζ_a + ζ' u), the cubic
+    h0, h1, h2 = g0[1] - g0[0], g1[1] - g1[0], g2[1] - g2[0]
+    return [g0[0] + h0 * za, g1[0] + h0 * zs + h1 * za, g2[0] + h1 * zs + h2 * za, h2 * zs]
+
+
+def _corner_cubic_grad_columns(grad, xa, xs, ya, ys, za, zs) -> list:
+    """:class:`_CornerCubic`'s backward on arrays: the 8 corner values' gradient columns."""
+    c0, c1, c2, c3 = (grad[:, p] for p in range(4))
+    # the cubic's terms → h (the dz-differences) → g (the two quadratics)
+    h0, h1, h2 = c1 * zs + c0 * za, c2 * zs + c1 * za, c3 * zs + c2 * za
+    g0, g1, g2 = (c0 - h0, h0), (c1 - h1, h1), (c2 - h2, h2)
+    # g → the dy-differences d and the edges e
+    d0 = [g0[z] * ya + g1[z] * ys for z in (0, 1)]
+    d1 = [g1[z] * ya + g2[z] * ys for z in (0, 1)]
+    e0 = [g0[0] - d0[0], g0[1] - d0[1], d0[0], d0[1]]
+    e1 = [g1[0] - d1[0], g1[1] - d1[1], d1[0], d1[1]]
+    # e → the dx-differences → the corners: (dx = 0 edges, then dx = 1)
+    diff = [e0[j] * xa + e1[j] * xs for j in range(4)]
+    return [e0[j] - diff[j] for j in range(4)] + diff
 
 
 def _segments(

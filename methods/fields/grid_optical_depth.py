@@ -86,7 +86,9 @@ def nonzero_voxels(vertex_sigma: Tensor) -> Tensor:
     return voxel_mask_from_vertices(vertex_sigma.detach() > 0)
 
 
-def _box_candidates(rays: Rays, aabb: Tensor, occupied: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+def _box_candidates(
+    rays: Rays, aabb: Tensor, occupied: Tensor
+) -> tuple[Tensor, Tensor, Tensor, Tensor]:
     """The grid-plane crossings a kept segment can start or end at, flat: every crossing
     (:func:`~methods.numerics.voxel_crossing.axis_crossings`, the very values the dense
     reference sorts) in the ray's stretch through occupied blocks (:func:`_occupied_stretch`,
@@ -95,12 +97,12 @@ def _box_candidates(rays: Rays, aabb: Tensor, occupied: Tensor) -> tuple[Tensor,
     Args:
         occupied: bool ``[Rx-1, Ry-1, Rz-1]``, the voxels a kept segment can lie in.
 
-    Returns ``t`` ``[N]``, its ray ``[N]`` (non-decreasing) and each ray's last crossing
-    ``[n]`` (the dense list's last entry). Being all crossings in an interval, a ray's
-    candidates are a contiguous run of its dense sorted list, so consecutive candidates bound
-    the same segments the dense list has there; the stretch holds every kept segment, and
-    its ends may add segments outside the box or in empty voxels, which the midpoint test
-    rejects as it would in the dense list.
+    Returns ``t`` ``[N]``, its ray ``[N]`` (non-decreasing), the candidates per ray ``[n]``
+    and each ray's last crossing ``[n]`` (the dense list's last entry). Being all crossings
+    in an interval, a ray's candidates are a contiguous run of its dense sorted list, so
+    consecutive candidates bound the same segments the dense list has there; the stretch
+    holds every kept segment, and its ends may add segments outside the box or in empty
+    voxels, which the midpoint test rejects as it would in the dense list.
     """
     resolution = tuple(r + 1 for r in occupied.shape)
     parts = axis_crossings(rays, aabb, resolution)
@@ -128,24 +130,28 @@ def _on_numpy(x: Tensor) -> bool:
     return x.device.type == "cpu"
 
 
-def _select_sorted(parts: list[Tensor], lo: Tensor, hi: Tensor) -> tuple[Tensor, Tensor]:
+def _select_sorted(parts: list[Tensor], lo: Tensor, hi: Tensor) -> tuple[Tensor, Tensor, Tensor]:
     """The entries of ``parts`` (``[n, R_axis]`` each) in ``[lo, hi]`` ``[n]``, flat and sorted
-    by row, then by value: (values ``[N]``, row ``[N]``). On the CPU in float32 by numpy
-    (:func:`_select_sorted_numpy`, the same values)."""
+    by row, then by value: (values ``[N]``, row ``[N]``, entries per row ``[n]``). On the CPU
+    in float32 by numpy (:func:`_select_sorted_numpy`, the same values)."""
     if _on_numpy(lo) and all(s.dtype == torch.float32 for s in (lo, hi, *parts)):
         return _select_sorted_numpy(parts, lo, hi)
     return _select_sorted_torch(parts, lo, hi)
 
 
-def _select_sorted_torch(parts: list[Tensor], lo: Tensor, hi: Tensor) -> tuple[Tensor, Tensor]:
+def _select_sorted_torch(
+    parts: list[Tensor], lo: Tensor, hi: Tensor
+) -> tuple[Tensor, Tensor, Tensor]:
     """:func:`_select_sorted` by torch operations (any device and dtype)."""
     rows = torch.arange(lo.shape[0], device=lo.device)
-    t, ray = [], []
+    t, ray, count = [], [], 0
     for s in parts:  # each axis's candidates flat, row-major (by ray); the sort interleaves them
         cand = (s >= lo[:, None]) & (s <= hi[:, None])
         t.append(s.masked_select(cand))
-        ray.append(rows.repeat_interleave(cand.sum(dim=1)))
-    return _sort_by_ray(torch.cat(t), torch.cat(ray))
+        per_row = cand.sum(dim=1)
+        ray.append(rows.repeat_interleave(per_row))
+        count = count + per_row
+    return *_sort_by_ray(torch.cat(t), torch.cat(ray)), count
 
 
 def block_mask(occupied: Tensor, block: int = BLOCK) -> Tensor:
@@ -190,9 +196,10 @@ def _occupied_stretch(
         s.index_select(1, torch.tensor(c, device=s.device))
         for s, c in zip(parts, cols, strict=True)
     ]
-    t, t_ray = _select_sorted(coarse, lo, hi)
+    t, t_ray, count = _select_sorted(coarse, lo, hi)
     a, b, ray = t[:-1], t[1:], t_ray[:-1]
-    index, inside = _voxel_indices(rays, aabb, res, ray, 0.5 * (a + b))  # inside: unused
+    mid = 0.5 * (a + b)
+    index, inside = _voxel_indices(rays, aabb, res, ray, mid, _drop_last(count, t_ray))
     blocks = tuple(-(-(r - 1) // BLOCK) for r in res)
     if isinstance(inside, np.ndarray):  # on the CPU, numpy: the same operations
         flat = np.zeros_like(index[0])  # block indices are exact in floats (below 2^24)
@@ -215,7 +222,9 @@ def _occupied_stretch(
     return start, end
 
 
-def _select_sorted_numpy(parts: list[Tensor], lo: Tensor, hi: Tensor) -> tuple[Tensor, Tensor]:
+def _select_sorted_numpy(
+    parts: list[Tensor], lo: Tensor, hi: Tensor
+) -> tuple[Tensor, Tensor, Tensor]:
     """:func:`_select_sorted` for float32 CPU tensors, in numpy: the same comparisons, the
     same selection in the same order and the same (ray, bits of t) keys as
     :func:`_select_sorted_torch` and :func:`_sort_by_ray`, so the same arrays. numpy's
@@ -225,15 +234,17 @@ def _select_sorted_numpy(parts: list[Tensor], lo: Tensor, hi: Tensor) -> tuple[T
     10.2 ms."""
     lo_, hi_ = lo.detach().numpy()[:, None], hi.detach().numpy()[:, None]
     row_keys = np.arange(lo_.shape[0], dtype=np.int64) << 32
-    keys = []
+    keys, count = [], 0
     for s in parts:  # as in the torch version: each axis's candidates flat, by ray
         v = s.detach().numpy()
         cand = (v >= lo_) & (v <= hi_)
         bits = (v[cand] + np.float32(0.0)).view(np.int32).astype(np.int64)
-        keys.append(np.repeat(row_keys, cand.sum(axis=1)) | bits)
+        per_row = cand.sum(axis=1)
+        keys.append(np.repeat(row_keys, per_row) | bits)
+        count = count + per_row
     keys = np.sort(np.concatenate(keys), kind="stable")  # see _sort_by_ray
     t = (keys & 0xFFFFFFFF).astype(np.int32).view(np.float32)
-    return torch.from_numpy(t), torch.from_numpy(keys >> 32)
+    return torch.from_numpy(t), torch.from_numpy(keys >> 32), torch.from_numpy(count)
 
 
 def _sort_by_ray(t: Tensor, ray: Tensor) -> tuple[Tensor, Tensor]:
@@ -263,7 +274,7 @@ def _unit_rays(rays: Rays, aabb: Tensor) -> Tensor:
     return torch.cat([(rays.origins - lo) / ext, rays.directions / ext], 1)
 
 
-def _voxel_indices(rays: Rays, aabb: Tensor, res, ray: Tensor, t: Tensor):
+def _voxel_indices(rays: Rays, aabb: Tensor, res, ray: Tensor, t: Tensor, count=None):
     """The voxel of points ``t`` ``[N]`` on rays ``ray`` ``[N]``, axis by axis: its index along
     each axis (float, floored and clamped to the grid, so u = 1 belongs to the last voxel),
     and whether the point lies in the box. In the box's unit coordinates (the ray's, not the
@@ -271,16 +282,22 @@ def _voxel_indices(rays: Rays, aabb: Tensor, res, ray: Tensor, t: Tensor):
 
     On the CPU the results are numpy arrays, elsewhere tensors. The multiply-add is torch's
     ``addcmul`` on both (a fused multiply-add, rounded once, which numpy has no operation
-    for), on contiguous columns gathered one by one; the comparisons, floor and clamp after
-    it are the same IEEE operations in numpy, which runs them in about half of torch's time
-    on these ``[N]`` arrays (210,000 candidates of a training batch: 4.3 -> 2.4 ms)."""
+    for), on contiguous columns of the rays' values, one per point; the comparisons, floor
+    and clamp after it are the same IEEE operations in numpy, which runs them in about half of
+    torch's time on these ``[N]`` arrays (210,000 candidates of a training batch: 4.3 -> 2.2
+    ms). ``count`` ``[n]``: the points per ray, when ``ray`` is non-decreasing (then the rays'
+    values are repeated rather than gathered, the same columns, ~3x faster)."""
     cols = _unit_rays(rays, aabb).t().contiguous()  # [6, n]
     on_numpy = _on_numpy(t)
+    if on_numpy and count is not None:
+        reps = count.numpy()
+        cols = [torch.from_numpy(np.repeat(c, reps)) for c in cols.numpy()]
+    else:
+        cols = [c.index_select(0, ray) for c in cols]
     inside = np.ones(t.shape, dtype=bool) if on_numpy else torch.ones_like(t, dtype=torch.bool)
     index = []
     for axis, r in enumerate(res):
-        o, d = cols[axis].index_select(0, ray), cols[3 + axis].index_select(0, ray)
-        u = torch.addcmul(o, t, d)
+        u = torch.addcmul(cols[axis], t, cols[3 + axis])
         if on_numpy:
             u = u.numpy()
             inside &= (u >= 0.0) & (u <= 1.0)
@@ -292,13 +309,24 @@ def _voxel_indices(rays: Rays, aabb: Tensor, res, ray: Tensor, t: Tensor):
     return index, inside
 
 
-def _kept_segments(occupied: Tensor, aabb: Tensor, rays: Rays, ray: Tensor, a: Tensor, b: Tensor):
+def _drop_last(count: Tensor, ray: Tensor) -> Tensor:
+    """``count`` ``[n]``, the entries per ray of the non-decreasing ``ray`` ``[N]``, for
+    ``ray[:-1]`` (one fewer on the last entry's ray)."""
+    if ray.shape[0] == 0:
+        return count
+    return count.index_add(0, ray[-1:], count.new_full((1,), -1))
+
+
+def _kept_segments(
+    occupied: Tensor, aabb: Tensor, rays: Rays, ray: Tensor, a: Tensor, b: Tensor, count=None
+):
     """Bool ``[N]``: candidate segment ``[a, b]`` (of ray ``ray``) has non-zero length and its
     midpoint lies in the box, in a voxel of ``occupied`` (bool ``[Rx-1, Ry-1, Rz-1]``); and
     that voxel's index along each axis (3 float ``[N]``, meaningless where not kept). On the
-    CPU by numpy after the multiply-add (see :func:`_voxel_indices`)."""
+    CPU by numpy after the multiply-add (see :func:`_voxel_indices`, and there for
+    ``count``)."""
     res = tuple(v + 1 for v in occupied.shape)
-    index, inside = _voxel_indices(rays, aabb, res, ray, 0.5 * (a + b))
+    index, inside = _voxel_indices(rays, aabb, res, ray, 0.5 * (a + b), count)
     if isinstance(inside, np.ndarray):
         flat = np.zeros(inside.shape, dtype=np.int32)
         for i, r in zip(index, res, strict=True):
@@ -471,12 +499,12 @@ def _segments(
     # the candidate segments (flat, by ray, then along it), the kept ones among them in the
     # same order as in the dense list, and each one's place in its packed row
     occupied = nonzero_voxels(vertex_sigma)
-    t, ray, last = _box_candidates(rays, aabb, occupied)
+    t, t_ray, count, last = _box_candidates(rays, aabb, occupied)
     n = rays.origins.shape[0]
-    a, b, ray, same_ray = t[:-1], t[1:], ray[:-1], ray[:-1] == ray[1:]
-    keep, index = _kept_segments(occupied, aabb, rays, ray, a, b)
+    a, b, ray, same_ray = t[:-1], t[1:], t_ray[:-1], t_ray[:-1] == t_ray[1:]
+    keep, index = _kept_segments(occupied, aabb, rays, ray, a, b, _drop_last(count, t_ray))
     keep &= same_ray
-    kept = keep.nonzero()[:, 0]
+    kept = _nonzero_1d(keep)
     rows, a_k, b_k = (x.index_select(0, kept) for x in (ray, a, b))
     count = torch.bincount(rows, minlength=n)
     m = int(count.max()) + 1 if n else 1
@@ -950,6 +978,15 @@ def _newton_loop(state: list[Tensor], on_numpy: bool) -> Tensor:
         )
     _put(into, live, u)
     return out
+
+
+def _nonzero_1d(mask: Tensor) -> Tensor:
+    """The indices ``[k]`` (int64, ascending) of the True entries of a flat bool tensor: by
+    numpy on the CPU, where ``torch.nonzero`` is slow (212,000 candidates of a training
+    batch: 0.17 against 1.7 ms), else ``nonzero``."""
+    if _on_numpy(mask):
+        return torch.from_numpy(np.flatnonzero(mask.numpy()))
+    return mask.nonzero()[:, 0]
 
 
 def _where_true(mask):

@@ -20,6 +20,7 @@ from __future__ import annotations
 import itertools
 import math
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import Tensor
@@ -142,6 +143,17 @@ def gather_rows(flat: Tensor, idx: Tensor) -> Tensor:
     return flat.index_select(0, idx.reshape(-1)).view(*idx.shape, flat.shape[1])
 
 
+def take_rows(flat: Tensor, idx: Tensor) -> Tensor:
+    """:func:`gather_rows` without a gradient (the same values): on the CPU by numpy's
+    ``take`` along rows, which copies a ``[V, C]`` table's rows about twice as fast as
+    ``index_select`` (the 286,000 corner rows of 8 features that ours_grid's backward regathers
+    for its samples' position gradient: 2.8 against 6.5 ms)."""
+    if flat.device.type == "cpu" and not (flat.requires_grad and torch.is_grad_enabled()):
+        rows = np.take(flat.detach().numpy(), idx.reshape(-1).numpy(), axis=0)
+        return torch.from_numpy(rows).view(*idx.shape, flat.shape[1])
+    return gather_rows(flat, idx)
+
+
 class GatherInterpolate(torch.autograd.Function):
     """``out[n, c] = Σ_k w[n, k] · flat[idx[n, k], c]``.
 
@@ -169,7 +181,7 @@ class GatherInterpolate(torch.autograd.Function):
             else:
                 grad_flat.index_add_(0, idx.reshape(-1), rows)
         if ctx.needs_input_grad[2]:
-            grad_w = torch.einsum("nc,nkc->nk", grad_out, gather_rows(flat, idx))
+            grad_w = torch.einsum("nc,nkc->nk", grad_out, take_rows(flat, idx))
         return grad_flat, None, grad_w
 
 

@@ -163,12 +163,16 @@ def test_gather_interpolate_gradcheck():
     assert torch.autograd.gradcheck(fn, (flat, u))
 
 
-def test_corner_weights_gradient_is_autograds_to_the_bit():
-    """The trilinear weights' hand-written backward (points that carry a gradient) passes
-    gradcheck and gives, to the bit, what autograd gives for the broadcast products it
-    replaces, in float32 and float64, for points inside, on the faces of and outside the
-    grid."""
+@pytest.mark.parametrize("numpy_route", [True, False])
+def test_corner_weights_gradient_is_autograds_to_the_bit(numpy_route, monkeypatch):
+    """The trilinear weights and their hand-written backward (points that carry a gradient)
+    pass gradcheck and give, to the bit, what autograd gives for the broadcast products they
+    replace, in float32 and float64, for points inside, on the faces of and outside the
+    grid, on numpy views (the CPU's route) and on tensors."""
+    from nvsbench.methods.numerics import interpolation
     from nvsbench.methods.numerics.interpolation import corner_indices_weights
+
+    monkeypatch.setattr(interpolation, "on_numpy", lambda x: numpy_route)
 
     def plain(u, res):  # the broadcast products, differentiated by autograd
         scale = u.new_tensor([r - 1 for r in res])

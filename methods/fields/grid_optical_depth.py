@@ -35,7 +35,13 @@ from torch import Tensor
 
 from nvsbench.methods.encodings.vertex_mask import voxel_mask_from_vertices
 from nvsbench.methods.fields.base import RayOpticalDepth
-from nvsbench.methods.numerics.interpolation import gather_rows, inside_unit_box, trilinear
+from nvsbench.methods.numerics import interpolation
+from nvsbench.methods.numerics.interpolation import (
+    gather_rows,
+    inside_unit_box,
+    take_rows,
+    trilinear,
+)
 from nvsbench.methods.numerics.voxel_crossing import (
     axis_crossings,
     gl2_integral,
@@ -124,10 +130,11 @@ def _box_candidates(
 
 
 def _on_numpy(x: Tensor) -> bool:
-    """Whether the build's passes over candidates run on numpy views of ``x``'s arrays: on
-    the CPU, where numpy's comparisons, selections and sorts of these flat arrays are faster
-    than torch's, with the same values (tests switch it off to compare the two routes)."""
-    return x.device.type == "cpu"
+    """Whether the build's passes over candidates run on numpy views of ``x``'s arrays
+    (:func:`~methods.numerics.interpolation.on_numpy`, the one switch: on the CPU, where
+    numpy's comparisons, selections and sorts of these flat arrays are faster than torch's,
+    with the same values; tests switch it off to compare the two routes)."""
+    return interpolation.on_numpy(x)
 
 
 def _select_sorted(parts: list[Tensor], lo: Tensor, hi: Tensor) -> tuple[Tensor, Tensor, Tensor]:
@@ -580,7 +587,7 @@ class SegmentCubics(NamedTuple):
     def at(self, k: Tensor) -> tuple[Tensor, ...]:
         """The cubics of segments ``k`` ``[n, q]`` (places in each ray's row) → (c0, c1, c2,
         c3), each ``[n, q]``."""
-        return gather_rows(self.coef, torch.gather(self.slot, 1, k)).unbind(-1)
+        return take_rows(self.coef, torch.gather(self.slot, 1, k)).unbind(-1)
 
     def detach(self) -> SegmentCubics:
         return SegmentCubics(self.coef.detach(), self.slot)

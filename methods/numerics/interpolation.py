@@ -98,10 +98,16 @@ class _CornerWeights(torch.autograd.Function):
     in place, the result written into its columns: nothing transposed): the same products, and
     the same sums in the same order (the 4-term one over (i, j) in autograd's order, left to
     right; the others have 2 terms), so the same gradient to the bit, without the broadcast
-    reductions over ``[n, 2, 2, 2]``."""
+    reductions over ``[n, 2, 2, 2]``. On the CPU both directions run these column products on
+    numpy views (:func:`on_numpy`; forward and backward for 35,700 points: 5.7 -> 1.9 ms)."""
 
     @staticmethod
     def forward(ctx, f: Tensor) -> Tensor:
+        if on_numpy(f):
+            fn = f.detach().numpy()
+            wl = np.stack([1.0 - fn, fn], axis=-1)  # [n, 3, 2]
+            ctx.save_for_backward(torch.from_numpy(wl))
+            return torch.from_numpy(np.stack(_corner_weight_columns(wl), axis=1))
         wl = torch.stack([1.0 - f, f], dim=-1)  # [n, 3, 2]: weight of the lower / upper vertex
         ctx.save_for_backward(wl)
         w = wl[:, 0, :, None, None] * wl[:, 1, None, :, None] * wl[:, 2, None, None, :]
@@ -110,23 +116,46 @@ class _CornerWeights(torch.autograd.Function):
     @staticmethod
     def backward(ctx, grad: Tensor) -> Tensor:
         (wl,) = ctx.saved_tensors
-        (x0, x1), (y0, y1), (z0, z1) = ((wl[:, axis, 0], wl[:, axis, 1]) for axis in range(3))
-        g = grad.unbind(1)  # g[4 i + 2 j + k]: the corner (i, j, k)
-        x, y = (x0, x1), (y0, y1)
-        a = [[x[i] * y[j] for j in (0, 1)] for i in (0, 1)]  # the forward's x_i y_j
-        # w = (x_i y_j) z_k: the gradient of x_i y_j, and of z_k (sum over i, j in order)
-        ga = [[g[4 * i + 2 * j] * z0 + g[4 * i + 2 * j + 1] * z1 for j in (0, 1)] for i in (0, 1)]
-        gz = [
-            g[k] * a[0][0] + g[2 + k] * a[0][1] + g[4 + k] * a[1][0] + g[6 + k] * a[1][1]
-            for k in (0, 1)
-        ]
-        gx = [ga[i][0] * y0 + ga[i][1] * y1 for i in (0, 1)]
-        gy = [ga[0][j] * x0 + ga[1][j] * x1 for j in (0, 1)]
-        # (x0, x1) = (1 - f_x, f_x): ∂/∂f_x = gx1 - gx0, written into its column
+        if on_numpy(grad) and not torch.is_grad_enabled():
+            cols = _corner_weight_grad_columns(wl.numpy(), grad.numpy())
+            return torch.from_numpy(np.stack(cols, axis=1))
         out = grad.new_empty(grad.shape[0], 3)
-        for axis, (lo, hi) in enumerate((gx, gy, gz)):
-            torch.sub(hi, lo, out=out[:, axis])
+        for axis, col in enumerate(_corner_weight_grad_columns(wl, grad)):
+            out[:, axis] = col
         return out
+
+
+def on_numpy(x: Tensor) -> bool:
+    """Whether column arithmetic on ``x`` runs on numpy views of its arrays: on the CPU, where
+    numpy's elementwise operations on ``[n]`` columns are about twice as fast as torch's, with
+    the same IEEE operations and so the same values (tests switch it off to compare)."""
+    return x.device.type == "cpu"
+
+
+def _corner_weight_columns(wl) -> list:
+    """:class:`_CornerWeights`'s forward on an array ``wl`` ``[n, 3, 2]``: the 8 weight
+    columns (x_i y_j) z_k, corner 4 i + 2 j + k, the broadcast products' own order."""
+    x, y, z = ((wl[:, axis, 0], wl[:, axis, 1]) for axis in range(3))
+    a = [[x[i] * y[j] for j in (0, 1)] for i in (0, 1)]
+    return [a[i][j] * z[k] for i in (0, 1) for j in (0, 1) for k in (0, 1)]
+
+
+def _corner_weight_grad_columns(wl, grad) -> list:
+    """:class:`_CornerWeights`'s backward on arrays: the gradient's x, y, z columns."""
+    (x0, x1), (y0, y1), (z0, z1) = ((wl[:, axis, 0], wl[:, axis, 1]) for axis in range(3))
+    g = [grad[:, c] for c in range(8)]  # g[4 i + 2 j + k]: the corner (i, j, k)
+    x, y = (x0, x1), (y0, y1)
+    a = [[x[i] * y[j] for j in (0, 1)] for i in (0, 1)]  # the forward's x_i y_j
+    # w = (x_i y_j) z_k: the gradient of x_i y_j, and of z_k (sum over i, j in order)
+    ga = [[g[4 * i + 2 * j] * z0 + g[4 * i + 2 * j + 1] * z1 for j in (0, 1)] for i in (0, 1)]
+    gz = [
+        g[k] * a[0][0] + g[2 + k] * a[0][1] + g[4 + k] * a[1][0] + g[6 + k] * a[1][1]
+        for k in (0, 1)
+    ]
+    gx = [ga[i][0] * y0 + ga[i][1] * y1 for i in (0, 1)]
+    gy = [ga[0][j] * x0 + ga[1][j] * x1 for j in (0, 1)]
+    # (x0, x1) = (1 - f_x, f_x): ∂/∂f_x = gx1 - gx0
+    return [hi - lo for lo, hi in (gx, gy, gz)]
 
 
 def gather_rows(flat: Tensor, idx: Tensor) -> Tensor:

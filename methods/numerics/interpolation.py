@@ -79,7 +79,8 @@ def corner_indices_weights(u: Tensor, resolution) -> tuple[Tensor, Tensor]:
     scale = u.new_tensor([rx - 1, ry - 1, rz - 1])
     p = u.clamp(0.0, 1.0) * scale
     # The last voxel owns the upper face so the "+1" corner stays inside the grid.
-    i0 = torch.minimum(p.floor(), scale - 1.0)
+    # (the corner index is piecewise constant in u: no graph for it, its gradient is 0)
+    i0 = torch.minimum(p.detach().floor(), scale - 1.0)
     f = p - i0
     i0 = i0.long()
     base = (i0[:, 0] * ry + i0[:, 1]) * rz + i0[:, 2]

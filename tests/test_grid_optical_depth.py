@@ -362,11 +362,11 @@ def test_block_pass_keeps_every_segment_of_a_sparse_grid(dtype, block, monkeypat
 
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
 def test_numpy_route_of_the_build_is_the_torch_route_to_the_bit(dtype, monkeypatch):
-    """On the CPU the crossings, the candidates' selection, sort and midpoint tests and the
-    cubics run on numpy views (``interpolation.on_numpy``); elsewhere on tensors. On a sparse
-    grid with rays grazing block planes, through vertices, from inside the box and missing
-    it, both routes must give the same structure (starts, ends, Λ, cubics, rows), Λ's
-    gradient and inverse, to the bit."""
+    """On the CPU the candidates' selection, sort and midpoint tests and the cubics run on
+    numpy views (``interpolation.on_numpy``); elsewhere on tensors. On a sparse grid with
+    rays grazing block planes, through vertices, from inside the box and missing it, both
+    routes must give the same structure (starts, ends, Λ, cubics, rows), Λ's gradient and
+    inverse, to the bit."""
     from nvsbench.methods.fields import grid_optical_depth as G
 
     aabb = torch.tensor([[0.0, 0.0, 0.0], [1.0, 1.0, 1.0]], dtype=dtype)
@@ -415,32 +415,6 @@ def test_numpy_route_of_the_build_is_the_torch_route_to_the_bit(dtype, monkeypat
     assert out[0][5] is not None and 20 < out[0][5].numel() < len(rays)  # some rays empty
     for a, b in zip(*out, strict=True):
         assert a.dtype == b.dtype and torch.equal(a, b)
-
-
-@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
-def test_axis_crossings_on_numpy_are_the_tensor_ones_signs_of_zero_included(dtype, monkeypatch):
-    """The plane crossings on numpy views equal torch's, bit for bit: crossings behind the
-    origin clamped to 0, -0.0 kept where clamp_min keeps it (origin on a plane, direction
-    negative), planes a ray is parallel to at 0."""
-    from nvsbench.methods.numerics import voxel_crossing
-
-    g = torch.Generator().manual_seed(5)
-    o = (torch.randn(500, 3, generator=g, dtype=torch.float64) * 2).to(dtype)
-    d = torch.randn(500, 3, generator=g, dtype=torch.float64).to(dtype)
-    d = d / d.norm(dim=1, keepdim=True)
-    d[::7, 1] = 0.0  # parallel to the y planes
-    o[::3, 0] = 0.5  # on an x plane of the grid below ...
-    d[::3, 0] = -d[::3, 0].abs()  # ... leaving it backwards: a -0.0 crossing
-    aabb = torch.tensor([[-1.0, -0.8, -1.2], [1.0, 1.1, 0.9]], dtype=dtype)
-    rays = Rays(o, d)
-    out = []
-    for numpy_route in (True, False):
-        monkeypatch.setattr(interpolation, "on_numpy", lambda x, on=numpy_route: on)
-        out.append(voxel_crossing.axis_crossings(rays, aabb, (9, 65, 33)))
-    assert int(sum(torch.signbit(s).sum() for s in out[0])) > 50  # -0.0 crossings present
-    for a, b in zip(*out, strict=True):
-        assert a.dtype == b.dtype and torch.equal(a, b)
-        assert torch.equal(torch.signbit(a), torch.signbit(b))
 
 
 def nonzero_voxels_vertices(v):

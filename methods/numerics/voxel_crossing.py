@@ -15,11 +15,9 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 import torch
 from torch import Tensor
 
-from nvsbench.methods.numerics import interpolation
 from nvsbench.methods.numerics.interpolation import inside_unit_box, trilinear
 from nvsbench.methods.rays import Rays
 
@@ -46,15 +44,6 @@ def axis_crossings(rays: Rays, aabb: Tensor, resolution) -> list[Tensor]:
         planes = aabb[0, axis] + planes * (aabb[1, axis] - aabb[0, axis])
         da = d[:, axis : axis + 1]
         parallel = da == 0
-        if interpolation.on_numpy(o):  # the same IEEE operations on numpy views, ~2x as fast
-            p, oa, dn, par = (
-                x.detach().numpy() for x in (planes, o[:, axis : axis + 1], da, parallel)
-            )
-            s = (p[None] - oa) / np.where(par, 1, dn)
-            s = np.where(par, 0, s)
-            # clamp_min(0.0)'s own rule (x < 0 → 0), which keeps -0.0 and NaN as they are
-            parts.append(torch.from_numpy(np.where(s < 0, 0, s)))
-            continue
         s = (planes[None] - o[:, axis : axis + 1]) / torch.where(parallel, torch.ones_like(da), da)
         s = torch.where(parallel, torch.zeros_like(s), s)
         parts.append(s.clamp_min(0.0))

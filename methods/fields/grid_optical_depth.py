@@ -376,13 +376,17 @@ def segment_cubics(
     if on_numpy:  # the same operations on numpy views (see _on_numpy)
         od, a, b = od.numpy(), a.detach().numpy(), b.detach().numpy()
         index = [i.numpy() for i in index]
+        # an integer index enters the float arithmetic as torch's promotion does: cast first
+        fidx = [i.astype(od.dtype, copy=False) for i in index]
+    else:
+        fidx = index
     corner = 0
     start, slope = [], []
     for axis in range(3):
         scale = res[axis] - 1
         o_a, d_a = od[:, axis], od[:, 3 + axis]
-        xi_a = (o_a + a * d_a) * scale - index[axis]
-        xi_b = (o_a + b * d_a) * scale - index[axis]
+        xi_a = (o_a + a * d_a) * scale - fidx[axis]
+        xi_b = (o_a + b * d_a) * scale - fidx[axis]
         start.append(xi_a)
         slope.append(xi_b - xi_a)
         i = index[axis].astype(np.int64) if on_numpy else index[axis].long()

@@ -415,7 +415,8 @@ class _CornerCubic(torch.autograd.Function):
     same to the bit), without the graph of ~40 small operations and the zero-filled
     gradients of its slices. Both work column by column (``[k]`` each) with the arithmetic
     operators only, so the same code runs on tensors and, on the CPU, on numpy views of them
-    (:func:`_on_numpy`; the same IEEE operations, about twice as fast on these columns)."""
+    (:func:`_on_numpy`; the same IEEE operations; forward and backward for 67,000 segments
+    3.4 -> 2.2 ms)."""
 
     @staticmethod
     def forward(ctx, v, xa, xs, ya, ys, za, zs):

@@ -100,7 +100,7 @@ class _CornerWeights(torch.autograd.Function):
     the same sums in the same order (the 4-term one over (i, j) in autograd's order, left to
     right; the others have 2 terms), so the same gradient to the bit, without the broadcast
     reductions over ``[n, 2, 2, 2]``. On the CPU both directions run these column products on
-    numpy views (:func:`on_numpy`; forward and backward for 35,700 points: 5.7 -> 1.9 ms)."""
+    numpy views (:func:`on_numpy`; forward and backward for 35,700 points: 6.3 -> 3.5 ms)."""
 
     @staticmethod
     def forward(ctx, f: Tensor) -> Tensor:
@@ -128,8 +128,9 @@ class _CornerWeights(torch.autograd.Function):
 
 def on_numpy(x: Tensor) -> bool:
     """Whether column arithmetic on ``x`` runs on numpy views of its arrays: on the CPU, where
-    numpy's elementwise operations on ``[n]`` columns are about twice as fast as torch's, with
-    the same IEEE operations and so the same values (tests switch it off to compare)."""
+    numpy's elementwise operations on ``[n]`` columns ran 1.5-2.5x as fast as torch's on the
+    arrays measured, with the same IEEE operations and so the same values (tests switch it
+    off to compare)."""
     return x.device.type == "cpu"
 
 

@@ -205,20 +205,18 @@ def _occupied_stretch(
     ]
     t, t_ray, count = _select_sorted(coarse, lo, hi)
     a, b, ray = t[:-1], t[1:], t_ray[:-1]
-    mid = 0.5 * (a + b)
-    index, inside = _voxel_indices(rays, aabb, res, ray, mid, _drop_last(count, t_ray))
+    index, _ = _voxel_indices(rays, aabb, res, ray, 0.5 * (a + b), _drop_last(count, t_ray))
     blocks = tuple(-(-(r - 1) // BLOCK) for r in res)
-    if isinstance(inside, np.ndarray):  # on the CPU, numpy: the same operations
-        flat = np.zeros_like(index[0])  # block indices are exact in floats (below 2^24)
-        for i, nb in zip(index, blocks, strict=True):
-            flat = flat * nb + np.floor(i / BLOCK)
+    on_numpy = _on_numpy(a)  # then the indices are numpy arrays (see _voxel_indices)
+    xp = np if on_numpy else torch
+    flat = 0  # block indices are exact in floats (below 2^24 blocks)
+    for i, nb in zip(index, blocks, strict=True):
+        flat = flat * nb + xp.floor(i / BLOCK)
+    if on_numpy:
         in_marked = torch.from_numpy(marked.numpy()[flat.astype(np.int64)])
-        live = (b > a) & (ray == t_ray[1:]) & in_marked
     else:
-        flat = torch.zeros_like(a)  # block indices are exact in floats (below 2^24 blocks)
-        for i, nb in zip(index, blocks, strict=True):
-            flat = flat * nb + (i / BLOCK).floor_()
-        live = (b > a) & (ray == t_ray[1:]) & marked.index_select(0, flat.long())
+        in_marked = marked.index_select(0, flat.long())
+    live = (b > a) & (ray == t_ray[1:]) & in_marked
     n = lo.shape[0]
     start = lo.new_full((n,), math.inf).scatter_reduce_(
         0, ray, torch.where(live, a, math.inf), "amin"
@@ -307,11 +305,11 @@ def _voxel_indices(rays: Rays, aabb: Tensor, res, ray: Tensor, t: Tensor, count=
         u = torch.addcmul(cols[axis], t, cols[3 + axis])
         if on_numpy:
             u = u.numpy()
-            inside &= (u >= 0.0) & (u <= 1.0)
+        inside &= (u >= 0.0) & (u <= 1.0)
+        if on_numpy:
             i = np.floor(u * u.dtype.type(r - 1), out=u)
             index.append(np.clip(i, 0, r - 2, out=i))
         else:
-            inside &= (u >= 0.0) & (u <= 1.0)
             index.append((u * (r - 1)).floor_().clamp_(0, r - 2))
     return index, inside
 
@@ -334,16 +332,14 @@ def _kept_segments(
     ``count``)."""
     res = tuple(v + 1 for v in occupied.shape)
     index, inside = _voxel_indices(rays, aabb, res, ray, 0.5 * (a + b), count)
-    if isinstance(inside, np.ndarray):
-        flat = np.zeros(inside.shape, dtype=np.int32)
-        for i, r in zip(index, res, strict=True):
-            flat = flat * (r - 1) + i.astype(np.int32)
+    on_numpy = isinstance(inside, np.ndarray)
+    # the flat index in int32 (exact below 2^31 voxels), one conversion per axis
+    flat = 0
+    for i, r in zip(index, res, strict=True):
+        flat = flat * (r - 1) + (i.astype(np.int32) if on_numpy else i.to(torch.int32))
+    if on_numpy:
         keep = (b.numpy() > a.numpy()) & inside & occupied.reshape(-1).numpy()[flat]
         return torch.from_numpy(keep), [torch.from_numpy(i) for i in index]
-    # the flat index in int32 (exact below 2^31 voxels), one conversion per axis
-    flat = torch.zeros_like(ray, dtype=torch.int32)
-    for i, r in zip(index, res, strict=True):
-        flat = flat * (r - 1) + i.to(torch.int32)
     keep = (b > a) & inside
     return keep & occupied.reshape(-1).index_select(0, flat), index
 
@@ -997,8 +993,8 @@ def _nonzero_1d(mask: Tensor) -> Tensor:
     numpy on the CPU, where ``torch.nonzero`` is slow (212,000 candidates of a training
     batch: 0.17 against 1.7 ms), else ``nonzero``."""
     if _on_numpy(mask):
-        return torch.from_numpy(np.flatnonzero(mask.numpy()))
-    return mask.nonzero()[:, 0]
+        return torch.from_numpy(_where_true(mask.numpy()))
+    return _where_true(mask)
 
 
 def _where_true(mask):

@@ -179,7 +179,7 @@ def take_rows(flat: Tensor, idx: Tensor) -> Tensor:
     ``take`` along rows, which copies a ``[V, C]`` table's rows about twice as fast as
     ``index_select`` (the 286,000 corner rows of 8 features that ours_grid's backward regathers
     for its samples' position gradient: 2.8 against 6.5 ms)."""
-    if flat.device.type == "cpu" and not (flat.requires_grad and torch.is_grad_enabled()):
+    if on_numpy(flat) and not (flat.requires_grad and torch.is_grad_enabled()):
         rows = np.take(flat.detach().numpy(), idx.reshape(-1).numpy(), axis=0)
         return torch.from_numpy(rows).view(*idx.shape, flat.shape[1])
     return gather_rows(flat, idx)

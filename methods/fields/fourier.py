@@ -47,6 +47,7 @@ from torch import Tensor, nn
 from nvsbench.methods.encodings.positional import PositionalEncoding
 from nvsbench.methods.fields.base import Field, RayOpticalDepth, flat_points
 from nvsbench.methods.networks import MLPTrunk
+from nvsbench.methods.numerics.newton import safeguarded_newton
 from nvsbench.methods.rays import Rays
 
 # Below this |y| the derivative of sin(y)/y is taken from its Taylor series (truncation error
@@ -334,7 +335,8 @@ class FourierOpticalDepth(RayOpticalDepth):
             tau: ``[n_rays, m]`` targets in [0, Λ(far) - Λ(near)].
             near, far: ``[n_rays]`` bracket.
 
-        Safeguarded Newton on the exact Λ with the exact derivative σ = (Σ w_i cos θ_i)², all
+        Safeguarded Newton (:func:`~methods.numerics.newton.safeguarded_newton`, with rtsafe's
+        step halving) on the exact Λ with the exact derivative σ = (Σ w_i cos θ_i)², all
         targets of a ray at once; it stops when every residual is below INVERT_TAU_TOL (or
         Λ's rounding floor) or after INVERT_MAX_ITERS steps. Targets beyond the bracket's
         optical depth return ``far``.
@@ -366,24 +368,12 @@ class FourierOpticalDepth(RayOpticalDepth):
         scale = 2 * self.w2 * b + self.C_abs_sum[:, None]
         tol = INVERT_TAU_TOL + INVERT_NOISE_ULPS * torch.finfo(tau.dtype).eps * scale
         w = self.w
-        step_old = b - a  # rtsafe (Numerical Recipes): bisect where Newton would leave the
-        for _ in range(INVERT_MAX_ITERS):  # bracket or not halve its step
+
+        def residual(t):
             lam, cos = self._lam_cos(t)
-            resid = lam - lam_near - tau
-            done = resid.abs() <= tol
-            if bool(done.all()):
-                break
-            below = resid < 0
-            a = torch.where(below, t, a)
-            b = torch.where(below, b, t)
-            sigma = (cos @ w) ** 2
-            step = resid / sigma.clamp_min(tiny)
-            newton = t - step
-            take = (sigma > 0) & (newton > a) & (newton < b) & (2 * step.abs() <= step_old)
-            t_new = torch.where(done, t, torch.where(take, newton, 0.5 * (a + b)))
-            step_old = (t_new - t).abs()
-            t = t_new
-        return t
+            return lam - lam_near - tau, (cos @ w) ** 2
+
+        return safeguarded_newton(residual, t, a, b, tol, max_iters=INVERT_MAX_ITERS, halve=True)
 
 
 __all__ = [

@@ -6,9 +6,9 @@ import math
 import pytest
 import torch
 import torch.nn.functional as F
+from grid_reference import DenseGridOpticalDepth, simpson_optical_depth
 
 from nvsbench.methods.fields.dvgo import DVGO, DVGOVertexDensity, density_shift
-from nvsbench.methods.fields.grid_optical_depth import simpson_optical_depth
 from nvsbench.methods.fields.ours_grid import OursGrid
 from nvsbench.methods.fields.plenoxels import Plenoxels
 from nvsbench.methods.numerics.activations import inverse_softplus
@@ -433,8 +433,6 @@ def test_configs_instantiate_and_schedules_are_valid(name):
 def test_pruned_grid_skips_empty_voxels_without_changing_optical_depth(cls):
     """optical_depth_along skips voxels the mask declares empty; Λ and its inverse must equal
     the unskipped integral (and Simpson), and one structure must serve many queries."""
-    from nvsbench.methods.fields.grid_optical_depth import GridOpticalDepth
-
     kwargs = dict(upsample_to=[], upsample_at=[])
     f = randomize_(cls(AABB, resolution=9, **kwargs), 6).double()
     live = torch.zeros(9, 9, 9, dtype=torch.bool)
@@ -446,7 +444,7 @@ def test_pruned_grid_skips_empty_voxels_without_changing_optical_depth(cls):
     assert hit.all()
     t = near[:, None] + (far - near)[:, None] * torch.linspace(0, 1, 7, dtype=torch.float64)
     along = f.optical_depth_along(rays)
-    full = GridOpticalDepth(f.vertex_sigma(), f.aabb, rays, sparse=False)  # no skipping
+    full = DenseGridOpticalDepth(f.vertex_sigma(), f.aabb, rays)  # no skipping
     lam = along(t)
     torch.testing.assert_close(lam, full(t), rtol=1e-12, atol=1e-12)
     ref = simpson_optical_depth(f.vertex_sigma().detach(), f.aabb, rays, t)

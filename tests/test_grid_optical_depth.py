@@ -2,14 +2,17 @@
 
 import pytest
 import torch
-
-from nvsbench.methods.fields.grid_optical_depth import (
+from grid_reference import (
+    DenseGridOpticalDepth,
     grid_optical_depth,
+    grid_sigma,
     invert_grid_optical_depth,
     simpson_optical_depth,
+    voxel_crossings,
+    whole_structure,
 )
+
 from nvsbench.methods.numerics import interpolation
-from nvsbench.methods.numerics.voxel_crossing import grid_sigma, voxel_crossings
 from nvsbench.methods.rays import Rays
 from nvsbench.scenes.cameras import ray_aabb
 
@@ -156,7 +159,8 @@ def zeroed_blocks(v):
 def test_sparse_equals_dense_on_a_mostly_empty_grid():
     """Only voxels with a non-zero corner are kept; Λ, its gradient (at positive vertices) and
     the inverse must equal the dense reference that integrates every crossing segment."""
-    from nvsbench.methods.fields.grid_optical_depth import GridOpticalDepth, nonzero_voxels
+    from nvsbench.methods.fields.grid_optical_depth import GridOpticalDepth
+    from nvsbench.methods.fields.grid_segments import nonzero_voxels
 
     rays = random_rays(64, seed=21)
     near, far, hit = ray_aabb(rays.origins, rays.directions, AABB)
@@ -167,8 +171,8 @@ def test_sparse_equals_dense_on_a_mostly_empty_grid():
     t = near[:, None] + (far - near)[:, None] * torch.rand(64, 11, dtype=torch.float64, generator=g)
     t = torch.cat([torch.zeros(64, 1, dtype=torch.float64), t, far[:, None] + 0.5], dim=1)
     vs, vd = v.clone().requires_grad_(), v.clone().requires_grad_()
-    sparse, dense = GridOpticalDepth(vs, AABB, rays), GridOpticalDepth(vd, AABB, rays, sparse=False)
-    assert sparse.segments < 0.6 * dense.segments  # the structure shrank
+    sparse, dense = GridOpticalDepth(vs, AABB, rays), DenseGridOpticalDepth(vd, AABB, rays)
+    assert sparse._built.start.shape[1] < 0.6 * dense.segments  # the structure shrank
     lam = sparse(t)
     torch.testing.assert_close(lam, dense(t), rtol=1e-12, atol=1e-12)
     end = lam.detach()[:, -1]
@@ -194,7 +198,7 @@ def dense_list_segments(v, aabb, rays):
     """Reference for the sparse build: every ray's sorted list of all plane crossings
     (:func:`voxel_crossings`), the midpoint test on every segment between consecutive ones,
     and the kept segments in order, as plain Python lists per ray."""
-    from nvsbench.methods.fields.grid_optical_depth import nonzero_voxels
+    from nvsbench.methods.fields.grid_segments import nonzero_voxels
 
     s = voxel_crossings(rays, aabb, v.shape)
     occupied = nonzero_voxels(v)
@@ -260,21 +264,21 @@ def test_sparse_build_keeps_the_dense_lists_segments(dtype):
     rays = Rays(o.to(dtype), d.to(dtype))
     v = zeroed_blocks(random_vertex_sigma((9, 9, 9), seed=3, floor=0.05)).to(dtype)
     ref = dense_list_segments(v, aabb, rays)
-    built = GridOpticalDepth(v, aabb, rays)
+    start, end, _, _ = whole_structure(GridOpticalDepth(v, aabb, rays))
     assert sum(map(len, ref)) > 100 and min(map(len, ref)) == 0  # kept ones, and empty rays
     for i, kept in enumerate(ref):
-        starts, ends = built.start[i, 1 : 1 + len(kept)], built.end[i, 1 : 1 + len(kept)]
+        starts, ends = start[i, 1 : 1 + len(kept)], end[i, 1 : 1 + len(kept)]
         assert starts.tolist() == [a for a, _ in kept] and ends.tolist() == [b for _, b in kept]
         # padding after them: zero-length segments at the ray's last crossing
-        pad = built.start[i, 1 + len(kept) :]
-        assert bool((pad == built.end[i, 1 + len(kept) :]).all())
-    assert built.segments == 1 + max(map(len, ref))
+        pad = start[i, 1 + len(kept) :]
+        assert bool((pad == end[i, 1 + len(kept) :]).all())
+    assert start.shape[1] == 1 + max(map(len, ref))
 
 
 def test_key_sort_by_ray_matches_a_stable_sort():
     """float32 t sorted by ray, then t, by int64 (ray, bits) keys, -0.0 included, equals the
     comparison sort used for other dtypes, rays included (the input is not grouped by ray)."""
-    from nvsbench.methods.fields.grid_optical_depth import _sort_by_ray
+    from nvsbench.methods.numerics.numpy_route import sort_by_ray as _sort_by_ray
 
     g = torch.Generator().manual_seed(1)
     ray = torch.randint(0, 50, (2000,), generator=g)
@@ -293,7 +297,7 @@ def test_key_sort_by_ray_matches_a_stable_sort():
 def test_block_mask_is_the_dilated_occupancy_per_block():
     """A block is marked when a voxel in it, or next to it (26 neighbours), is occupied; the
     last block along an axis may be thinner."""
-    from nvsbench.methods.fields.grid_optical_depth import block_mask
+    from nvsbench.methods.fields.grid_segments import block_mask
 
     g = torch.Generator().manual_seed(4)
     occ = torch.rand(13, 9, 17, generator=g) > 0.985
@@ -335,8 +339,9 @@ def test_block_pass_keeps_every_segment_of_a_sparse_grid(dtype, block, monkeypat
     through none) it must keep exactly the dense list's segments, for rays grazing block
     planes, through vertices and from inside; and the block size changes nothing."""
     from nvsbench.methods.fields import grid_optical_depth as G
+    from nvsbench.methods.fields import grid_segments
 
-    monkeypatch.setattr(G, "BLOCK", block)
+    monkeypatch.setattr(grid_segments, "BLOCK", block)
     aabb = torch.tensor([[0.0, 0.0, 0.0], [1.0, 1.0, 1.0]], dtype=dtype)
     g = torch.Generator().manual_seed(9)
     v = torch.zeros(33, 33, 33, dtype=torch.float64)
@@ -352,12 +357,12 @@ def test_block_pass_keeps_every_segment_of_a_sparse_grid(dtype, block, monkeypat
         torch.cat([centred.directions.to(dtype), rays.directions]),
     )
     ref = dense_list_segments(v, aabb, rays)
-    built = G.GridOpticalDepth(v, aabb, rays)
+    start, end, _, _ = whole_structure(G.GridOpticalDepth(v, aabb, rays))
     assert sum(map(len, ref)) > 50 and sum(len(k) == 0 for k in ref) > 10
     for i, kept in enumerate(ref):
-        starts, ends = built.start[i, 1 : 1 + len(kept)], built.end[i, 1 : 1 + len(kept)]
+        starts, ends = start[i, 1 : 1 + len(kept)], end[i, 1 : 1 + len(kept)]
         assert starts.tolist() == [a for a, _ in kept] and ends.tolist() == [b for _, b in kept]
-    assert built.segments == 1 + max(map(len, ref))
+    assert start.shape[1] == 1 + max(map(len, ref))
 
 
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
@@ -420,7 +425,7 @@ def test_numpy_route_of_the_build_is_the_torch_route_to_the_bit(dtype, monkeypat
 def nonzero_voxels_vertices(v):
     """Vertices that are a corner of some voxel with a non-zero corner."""
     from nvsbench.methods.encodings.vertex_mask import vertex_mask_from_voxels
-    from nvsbench.methods.fields.grid_optical_depth import nonzero_voxels
+    from nvsbench.methods.fields.grid_segments import nonzero_voxels
 
     return vertex_mask_from_voxels(nonzero_voxels(v))
 
@@ -448,17 +453,17 @@ def test_segment_cubics_are_the_trilinear_density_along_the_segment():
     closed-form σ answers the structure's density(t) (0 between kept segments), and σ is the
     t-derivative of Λ there."""
     from nvsbench.methods.fields.grid_optical_depth import GridOpticalDepth
-    from nvsbench.methods.numerics.voxel_crossing import grid_sigma
 
     rays = random_rays(32, seed=23)
     near, far, _ = ray_aabb(rays.origins, rays.directions, AABB)
     v = zeroed_blocks(random_vertex_sigma((9, 9, 9), seed=6, floor=0.05))
     g = GridOpticalDepth(v, AABB, rays)
-    rows, cols = (g.end > g.start).nonzero(as_tuple=True)
+    start, end, _, coef = whole_structure(g)
+    rows, cols = (end > start).nonzero(as_tuple=True)
     u = torch.tensor([0.0, 0.2, 0.5, 0.7, 1.0], dtype=torch.float64)
-    t = g.start[rows, cols][:, None] + u * (g.end - g.start)[rows, cols][:, None]
+    t = start[rows, cols][:, None] + u * (end - start)[rows, cols][:, None]
     x = rays.origins[rows][:, None] + t[..., None] * rays.directions[rows][:, None]
-    cubic = (g.coef.dense()[rows, cols][:, None, :] * u[:, None] ** torch.arange(4)).sum(-1)
+    cubic = (coef[rows, cols][:, None, :] * u[:, None] ** torch.arange(4)).sum(-1)
     torch.testing.assert_close(cubic, grid_sigma(v, AABB, x), rtol=1e-12, atol=1e-12)
     # density(t) at arbitrary t: the field's σ, including 0 in skipped (empty) voxels
     ts = near[:, None] + (far - near)[:, None] * torch.linspace(0, 1, 41, dtype=torch.float64)
@@ -469,7 +474,6 @@ def test_segment_cubics_are_the_trilinear_density_along_the_segment():
     tt = ts[:, 1:-1].clone().requires_grad_()
     (dlam,) = torch.autograd.grad(g(tt).sum(), tt)
     torch.testing.assert_close(dlam, g.density(tt.detach()), rtol=1e-10, atol=1e-12)
-    assert GridOpticalDepth(v, AABB, rays, sparse=False).density(ts) is None
 
 
 @pytest.mark.parametrize("numpy_route", [True, False])
@@ -478,7 +482,7 @@ def test_segment_cubic_gradient_is_autograds_to_the_bit(numpy_route, monkeypatch
     passes gradcheck and equals, to the bit, autograd's gradient of the same interpolation
     written with tensor slices (float32 and float64), on numpy views (the CPU's route) and
     on tensors."""
-    from nvsbench.methods.fields.grid_optical_depth import _CornerCubic
+    from nvsbench.methods.fields.grid_cubics import _CornerCubic
 
     monkeypatch.setattr(interpolation, "on_numpy", lambda x: numpy_route)
 
@@ -522,10 +526,7 @@ def test_newton_drops_converged_elements_without_changing_any():
     """The inverse's safeguarded Newton drops elements once they converge; every element must
     end exactly where a full-width loop (each element iterated until all have converged,
     converged ones frozen) puts it, in float32 and float64, flat stretches and all."""
-    from nvsbench.methods.fields.grid_optical_depth import (
-        INVERT_MAX_ITERS,
-        _safeguarded_newton,
-    )
+    from nvsbench.methods.fields.grid_cubics import INVERT_MAX_ITERS, quartic_root
 
     for dtype, constant in ((torch.float32, False), (torch.float64, False), (torch.float32, True)):
         g = torch.Generator().manual_seed(2)
@@ -554,17 +555,20 @@ def test_newton_drops_converged_elements_without_changing_any():
             newton = u - f / torch.where(gr > 0, gr, torch.ones_like(gr))
             ok = (gr > 0) & (newton > lo) & (newton < hi)
             u = torch.where(done, u, torch.where(ok, newton, 0.5 * (lo + hi)))
-        fast = _safeguarded_newton(s, target, tol)
+        fast = quartic_root(s, target, tol)
         assert fast.shape == u0.shape and torch.equal(fast, u)
         f = fast * (p[0] + fast * (p[1] + fast * (p[2] + fast * p[3]))) - target
         assert bool((f.abs() <= tol).all())
 
 
-def test_newton_on_numpy_is_the_loop_on_tensors_to_the_bit():
-    """On the CPU the inverse's Newton loop runs on numpy views; on other devices on tensors.
-    Both must give the same u to the bit (float32 and float64; flat, constant and cubic σ,
-    targets at and beyond the ends)."""
-    from nvsbench.methods.fields.grid_optical_depth import _newton_loop
+@pytest.mark.parametrize("halve", [False, True])
+def test_newton_on_numpy_and_compacted_is_the_full_width_loop_to_the_bit(halve, monkeypatch):
+    """The shared safeguarded Newton drops converged elements (``columns``) and, on the CPU,
+    runs that loop on numpy views; the full-width loop (the Fourier field's) runs on tensors.
+    All three must give the same u to the bit (float32 and float64; flat, constant and cubic
+    σ, targets at and beyond the ends), with and without rtsafe's step halving."""
+    from nvsbench.methods.fields.grid_cubics import INVERT_MAX_ITERS, _quartic
+    from nvsbench.methods.numerics.newton import safeguarded_newton
 
     g = torch.Generator().manual_seed(17)
     for dtype in (torch.float32, torch.float64):
@@ -580,11 +584,16 @@ def test_newton_on_numpy_is_the_loop_on_tensors_to_the_bit():
         target[::11] = 0.0
         u0 = (target / total.clamp_min(torch.finfo(dtype).tiny)).clamp(0.0, 1.0)
         tol = torch.clamp(1e-12 * target.abs().clamp_min(1.0), min=8 * torch.finfo(dtype).eps)
-        state = [u0, *p, *s, target, tol]
-        on_numpy = _newton_loop([x.clone() for x in state], on_numpy=True)
-        on_tensors = _newton_loop([x.clone() for x in state], on_numpy=False)
-        assert torch.equal(on_numpy, on_tensors), dtype
-        assert float((on_numpy != u0).float().mean()) > 0.3  # it iterated
+        cols = (*p, *s, target)
+        lo, hi = torch.zeros_like(u0), torch.ones_like(u0)
+        kw = dict(max_iters=INVERT_MAX_ITERS, halve=halve)
+        out = []
+        for numpy_route in (True, False):
+            monkeypatch.setattr(interpolation, "on_numpy", lambda x, on=numpy_route: on)
+            out.append(safeguarded_newton(_quartic, u0, lo, hi, tol, columns=cols, **kw))
+        full = safeguarded_newton(lambda u, c=cols: _quartic(u, *c), u0, lo, hi, tol, **kw)
+        assert torch.equal(out[0], out[1]) and torch.equal(out[0], full), dtype
+        assert float((out[0] != u0).float().mean()) > 0.3  # it iterated
 
 
 def rays_some_missing(n_hit, n_any, seeds, dtype):
@@ -627,7 +636,8 @@ def test_rays_without_density_are_filled_in_to_the_bit(dtype):
                 assert od.live() is None  # a row for every ray, every ray queried
             frac = torch.linspace(-0.2, 1.2, 15, dtype=dtype)
             t = near[:, None] + (far - near)[:, None] * frac
-            t = torch.cat([t, -t[:, :2], od.start[:, :3], od.end[:, :3]], dim=1)
+            start, end, cum, coef = whole_structure(od)
+            t = torch.cat([t, -t[:, :2], start[:, :3], end[:, :3]], dim=1)
             lam = od(t)
             lam2, sigma2 = od.with_density(t)
             sigma = od.density(t)
@@ -638,7 +648,7 @@ def test_rays_without_density_are_filled_in_to_the_bit(dtype):
             tau = total * levels
             tau[:, -1] = tau[:, -1] + 0.25  # beyond the ray's total: far
             back = od.invert(tau, near, far)
-            whole = (od.start, od.end, od.cum.detach(), od.coef.dense().detach())
+            whole = (start, end, cum.detach(), coef.detach())
             out.append((lam.detach(), lam2.detach(), sigma, sigma2, grad, back, *whole))
         for a, b in zip(*out, strict=True):
             assert a.dtype == b.dtype and torch.equal(a, b)
@@ -710,7 +720,8 @@ def test_with_density_is_lambda_and_density_from_one_lookup(dtype):
         g = GridOpticalDepth(v, aabb, rays)
         frac = torch.linspace(-0.2, 1.2, 29, dtype=dtype)
         t = near[:, None] + (far - near)[:, None] * frac
-        t = torch.cat([t, -t[:, :2], g.start[:, 1:4], g.end[:, 1:4]], dim=1)
+        start, end, _, _ = whole_structure(g)
+        t = torch.cat([t, -t[:, :2], start[:, 1:4], end[:, 1:4]], dim=1)
         lam, sigma = g.with_density(t) if shared else (g(t), g.density(t))
         (grad,) = torch.autograd.grad(lam.sum(), v)
         out.append((lam.detach(), sigma, grad))

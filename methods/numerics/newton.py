@@ -6,7 +6,7 @@ bisection otherwise, until ``|f| ≤ tol`` everywhere or ``max_iters`` steps. Wh
 optical depths of the fields are inverted this way (the grid's quartic inside a segment, the
 Fourier field's Λ along a ray); one loop serves both. Invariant: an element that has converged
 never moves again, so dropping it from the iteration (``columns``) changes no value, and the
-numpy route (the CPU, :func:`~methods.numerics.interpolation.on_numpy`) does the same IEEE
+numpy route (the CPU, :func:`~methods.numerics.numpy_route.on_numpy`) does the same IEEE
 operations as the tensor route, so the same bits.
 """
 
@@ -18,7 +18,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from nvsbench.methods.numerics import interpolation
+from nvsbench.methods.numerics.numpy_route import on_numpy
 
 
 def safeguarded_newton(
@@ -54,7 +54,7 @@ def safeguarded_newton(
     state = [s.detach().contiguous() for s in (x, lo, hi, tol, *step_old, *columns)]
     out = state[0].clone()
     live = torch.arange(out.shape[0], device=out.device)
-    if interpolation.on_numpy(out):
+    if on_numpy(out):
         into = out.numpy()  # a view: writes land in ``out``
         _compact(residual, into, [live.numpy(), *(s.numpy() for s in state)], max_iters, halve)
     else:

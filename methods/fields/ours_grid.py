@@ -2,8 +2,8 @@
 
 Density ``σ(x) = trilinear(softplus(w))(x)`` — trilinear interpolation of softplus'd vertex
 weights ``w`` — so σ ≥ 0 with no activation after interpolation, and along a ray σ is a cubic
-inside each voxel: :mod:`methods.fields.grid_optical_depth` integrates it exactly (2-point
-Gauss–Legendre per voxel crossing) for ``optical_depth`` and inverts it for
+inside each voxel: :mod:`methods.fields.grid_optical_depth` integrates it exactly (each
+voxel crossing's cubic in closed form) for ``optical_depth`` and inverts it for
 ``invert_optical_depth``. Colour: a grid of features (interpolated raw) and a small MLP of the
 features and, optionally, the SH basis of the view direction.
 

@@ -21,6 +21,7 @@ from torch import Tensor
 from nvsbench.methods.numerics.numpy_route import on_numpy
 
 
+@torch.no_grad()
 def safeguarded_newton(
     residual: Callable,
     x: Tensor,
@@ -46,7 +47,9 @@ def safeguarded_newton(
             CPU runs on numpy views of the same arrays.
         halve: take a Newton step only where it is at most half the previous step (rtsafe).
 
-    A NaN residual (no finite optical depth gives one) leaves the bracket as it is.
+    A NaN residual (no finite optical depth gives one) leaves the bracket as it is. A slope
+    in (0, tiny) gives a step beyond any bracket whenever ``|f| > tol``, so that case bisects
+    however the division by the slope is guarded.
     """
     if columns is None:
         return _full_width(residual, x, lo, hi, tol, max_iters, halve)

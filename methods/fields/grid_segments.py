@@ -104,7 +104,7 @@ def build_segments(vertex_sigma: Tensor, aabb: Tensor, rays: Rays, compact: bool
     segment, padding at their last crossing, cum 0 and the zero cubic.
     """
     # the candidate segments (flat, by ray, then along it), the kept ones among them in the
-    # same order as in the dense list, and each one's place in its packed row
+    # same order as in the full sorted list, and each one's place in its packed row
     occupied = nonzero_voxels(vertex_sigma)
     t, t_ray, count, last = _box_candidates(rays, aabb, occupied)
     n = rays.origins.shape[0]

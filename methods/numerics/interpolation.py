@@ -26,9 +26,8 @@ import torch.nn.functional as F
 from torch import Tensor
 
 # ``trilinear(impl="auto")`` uses the 8-corner gather from this many channels up, grid_sample
-# below (measured on a shared 2-core CPU, 2e5 points, with a plain index gather: C=1 on 128³
-# grid_sample 120 ms vs gather 500 ms fwd+bwd; C=28 on 64³ grid_sample 1000 ms vs gather
-# 440 ms). The fields call :func:`gather_interpolate` directly with channels-last grids.
+# below: grid_sample wins on one channel, the gather on many (docs/design.md §10). The fields
+# call :func:`gather_interpolate` directly with channels-last grids.
 GATHER_MIN_CHANNELS = 8
 
 # The 8 corners of a voxel as offsets (dx, dy, dz) in {0, 1}^3, x slowest.
@@ -100,7 +99,7 @@ class _CornerWeights(torch.autograd.Function):
     the same sums in the same order (the 4-term one over (i, j) in autograd's order, left to
     right; the others have 2 terms), so the same gradient to the bit, without the broadcast
     reductions over ``[n, 2, 2, 2]``. On the CPU both directions run these column products on
-    numpy views (:func:`on_numpy`; forward and backward for 35,700 points: 6.3 -> 3.5 ms)."""
+    numpy views (:func:`on_numpy`)."""
 
     @staticmethod
     def forward(ctx, f: Tensor) -> Tensor:
@@ -128,9 +127,9 @@ class _CornerWeights(torch.autograd.Function):
 
 def on_numpy(x: Tensor) -> bool:
     """Whether column arithmetic on ``x`` runs on numpy views of its arrays: on the CPU, where
-    numpy's elementwise operations on ``[n]`` columns ran 1.5-2.5x as fast as torch's on the
-    arrays measured, with the same IEEE operations and so the same values (tests switch it
-    off to compare)."""
+    numpy's elementwise operations on ``[n]`` columns are faster than torch's dispatch
+    (reports/speed.md) and are the same IEEE operations, so the same values. The one switch
+    for every CPU route; tests turn it off to compare the two."""
     return x.device.type == "cpu"
 
 
@@ -162,13 +161,13 @@ def _corner_weight_grad_columns(wl, grad) -> list:
 
 def gather_rows(flat: Tensor, idx: Tensor) -> Tensor:
     """``flat[idx]`` for ``flat`` ``[V, C]`` and integer ``idx`` of any shape → ``[*idx.shape,
-    C]``, by one ``index_select``: the same values, several times faster on CPU, and a backward
+    C]``, by one ``index_select``: the same values, faster on the CPU, and a backward
     (``index_add_``) that sums duplicate rows in index order at any thread count (advanced
     indexing's, ``index_put_`` with accumulate, sums them in a run-dependent order with more
     than one thread). Every parameter gather of the fields goes through it.
 
     One column (a density grid) is gathered as a 1-D tensor: the same values and the same
-    backward sums, about 3x faster forward and 2x backward on the CPU than ``[V, 1]`` rows."""
+    backward sums as ``[V, 1]`` rows, with less dispatch."""
     if flat.shape[1] == 1:
         return flat.reshape(-1).index_select(0, idx.reshape(-1)).view(*idx.shape, 1)
     return flat.index_select(0, idx.reshape(-1)).view(*idx.shape, flat.shape[1])
@@ -176,9 +175,8 @@ def gather_rows(flat: Tensor, idx: Tensor) -> Tensor:
 
 def take_rows(flat: Tensor, idx: Tensor) -> Tensor:
     """:func:`gather_rows` without a gradient (the same values): on the CPU by numpy's
-    ``take`` along rows, which copies a ``[V, C]`` table's rows about twice as fast as
-    ``index_select`` (the 286,000 corner rows of 8 features that ours_grid's backward regathers
-    for its samples' position gradient: 2.8 against 6.5 ms)."""
+    ``take`` along rows, which copies a ``[V, C]`` table's rows faster than ``index_select``
+    (ours_grid's backward regathers its samples' corner rows this way; reports/speed.md)."""
     if on_numpy(flat) and not (flat.requires_grad and torch.is_grad_enabled()):
         rows = np.take(flat.detach().numpy(), idx.reshape(-1).numpy(), axis=0)
         return torch.from_numpy(rows).view(*idx.shape, flat.shape[1])
@@ -189,7 +187,7 @@ class GatherInterpolate(torch.autograd.Function):
     """``out[n, c] = Σ_k w[n, k] · flat[idx[n, k], c]``.
 
     Forward with ``embedding_bag`` (weighted sum of rows without materialising the
-    ``[n, 8, C]`` gather: ~10x faster on CPU for contiguous channels-last ``flat``), backward
+    ``[n, 8, C]`` gather, for contiguous channels-last ``flat``), backward
     with one ``index_add_`` scatter of ``w · grad`` rows (faster than ``embedding_bag``'s
     sort-based backward). Gradients flow to ``flat`` and to ``w`` (hence to the points);
     ``idx`` is integer. Tested against the reference and with gradcheck.

@@ -426,29 +426,8 @@ def floor_table(fdf: pd.DataFrame) -> str:
     return "\n".join(lines)
 
 
-def write_report(
-    df: pd.DataFrame,
-    cfg,
-    out: str | Path,
-    *,
-    seconds: float | None = None,
-    floor_df: pd.DataFrame | None = None,
-) -> Path:
-    """Write ``oned.csv``, ``oned.md`` and the figures into ``out`` (and ``oned_floor.csv`` with
-    the SIGMA_FLOOR table when ``floor_df`` is given); return the md path."""
-    from nvsbench.scenes.volumes1d import load_profile
-
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    df.to_csv(out / "oned.csv", index=False)
-    if floor_df is not None:
-        floor_df.to_csv(out / "oned_floor.csv", index=False)
-    figures = _figures(df, cfg, out)
-    order = list(cfg.estimators.keys())
-    h_err, h_grad = headline(df, "abs_error"), headline(df, "grad_error")
-    h_grad_rgb = headline(df, "grad_error_rgb")
-    ns = [int(n) for n in cfg.table_n if int(n) in set(df["n"])]
-    all_ns = sorted(set(int(n) for n in df["n"]))
+def _intro_lines(cfg, out: Path, seconds: float | None) -> list[str]:
+    """Title, command, what is measured, and each estimator's budget rule."""
     lines = ["# 1D integrator study: fog, wall, glass", ""]
     lines += [
         "Command: `nvs-oned "
@@ -474,7 +453,12 @@ def write_report(
             f"- **{est}**: `configs/integrator/{spec.integrator}.yaml` with "
             f"n_color=N; at N=16: `{kw}`{extra}"
         )
-    lines += [
+    return lines
+
+
+def _evals_lines(df: pd.DataFrame, ns, order) -> list[str]:
+    """Density and colour evaluations per ray of each estimator (first scene, train mode)."""
+    lines = [
         "",
         "Evaluations per ray (train=True; density includes the density of every colour call):",
         "",
@@ -499,7 +483,12 @@ def write_report(
         "  ours_mis takes σ from its colour evaluations (no IFT), so only N.",
         "",
     ]
-    lines += MISSING_TERM
+    return lines
+
+
+def _gradient_lines(h_grad: pd.DataFrame, cfg, ns, order) -> list[str]:
+    """The missing term of the pointwise gradient, then the density-gradient error table."""
+    lines = list(MISSING_TERM)
     lines += [
         "Density-gradient error ‖J_est − J_exact‖_F / ‖J_exact‖_F (mean over seeds in train",
         "mode; ours_trapezoid: its one deterministic value):",
@@ -507,23 +496,36 @@ def write_report(
         _grad_summary(h_grad, cfg.scenes, ns, order),
         "",
     ]
-    if floor_df is not None:
-        fs = cfg.floor_study
-        p = load_profile(str(fs.scene))
-        lines += [
-            "## SIGMA_FLOOR",
-            "",
-            f"Profile `{fs.scene}`: t = {list(p.t)},",
-            f"σ = {list(p.sigma)} (the wall behind a haze of σ = 1e-4 instead of empty",
-            "space). The estimator is unbiased here for every",
-            "floor at or below the haze density, and biased for larger floors. Density-gradient",
-            f"error, mean ± std over {int(fs.seeds)} seeds (train mode), `oned_floor.csv`:",
-            "",
-            floor_table(floor_df),
-            "",
-        ]
-        lines += FLOOR_VERDICT
+    return lines
 
+
+def _floor_lines(cfg, floor_df: pd.DataFrame) -> list[str]:
+    """The SIGMA_FLOOR section: the profile, the table per floor and what it decided."""
+    from nvsbench.scenes.volumes1d import load_profile
+
+    fs = cfg.floor_study
+    p = load_profile(str(fs.scene))
+    lines = [
+        "## SIGMA_FLOOR",
+        "",
+        f"Profile `{fs.scene}`: t = {list(p.t)},",
+        f"σ = {list(p.sigma)} (the wall behind a haze of σ = 1e-4 instead of empty",
+        "space). The estimator is unbiased here for every",
+        "floor at or below the haze density, and biased for larger floors. Density-gradient",
+        f"error, mean ± std over {int(fs.seeds)} seeds (train mode), `oned_floor.csv`:",
+        "",
+        floor_table(floor_df),
+        "",
+    ]
+    return lines + FLOOR_VERDICT
+
+
+def _scene_lines(cfg, h_err, h_grad, h_grad_rgb, ns, all_ns, order) -> list[str]:
+    """Per profile: its knots and the colour / density / colour-knot error tables at the
+    summary budgets; then the colour error of every profile at every N."""
+    from nvsbench.scenes.volumes1d import load_profile
+
+    lines = []
     for scene in cfg.scenes:
         p = load_profile(str(scene))
         lines += [f"## {scene}", "", f"Knots t = {list(p.t)}, σ = {list(p.sigma)}.", ""]
@@ -538,32 +540,41 @@ def write_report(
     lines += ["## Colour error at every N", ""]
     for scene in cfg.scenes:
         lines += [f"### {scene}", "", _table(h_err, str(scene), all_ns, order), ""]
+    return lines
+
+
+def _ratio_lines(h_err: pd.DataFrame, cfg, all_ns, order) -> list[str]:
+    """Quadrature's colour error over each opacity-inversion estimator's, at N ≤ 16."""
     quad = h_err[h_err["estimator"] == "quadrature"].set_index(["scene", "n"])["mean"]
     ours = [e for e in order if e in ("ours_trapezoid", "ours_unbiased")]
-    if len(quad) and ours:
-        lines += [
-            "## Accuracy ratio: quadrature error / opacity-inversion error",
-            "",
-            "| scene | N | " + " | ".join(ours) + " |",
-            "|---|---|" + "---|" * len(ours),
-        ]
-        for scene in cfg.scenes:
-            for n in all_ns:
-                if n > 16 or (scene, n) not in quad.index:
-                    continue
-                cells = []
-                for e in ours:
-                    r = h_err[
-                        (h_err["scene"] == scene) & (h_err["estimator"] == e) & (h_err["n"] == n)
-                    ]
-                    cells.append(
-                        f"{quad[(scene, n)] / max(float(r['mean'].iloc[0]), 1e-300):.1f}×"
-                        if len(r)
-                        else ""
-                    )
-                lines.append(f"| {scene} | {n} | " + " | ".join(cells) + " |")
-        lines.append("")
-    lines += [
+    if not (len(quad) and ours):
+        return []
+    lines = [
+        "## Accuracy ratio: quadrature error / opacity-inversion error",
+        "",
+        "| scene | N | " + " | ".join(ours) + " |",
+        "|---|---|" + "---|" * len(ours),
+    ]
+    for scene in cfg.scenes:
+        for n in all_ns:
+            if n > 16 or (scene, n) not in quad.index:
+                continue
+            cells = []
+            for e in ours:
+                r = h_err[(h_err["scene"] == scene) & (h_err["estimator"] == e) & (h_err["n"] == n)]
+                cells.append(
+                    f"{quad[(scene, n)] / max(float(r['mean'].iloc[0]), 1e-300):.1f}×"
+                    if len(r)
+                    else ""
+                )
+            lines.append(f"| {scene} | {n} | " + " | ".join(cells) + " |")
+    lines.append("")
+    return lines
+
+
+def _notes_lines(figures: list[str]) -> list[str]:
+    """Notes on the pointwise gradient and SIGMA_FLOOR, then the figures."""
+    lines = [
         "## Notes",
         "",
         "- The opacity-inversion gradient is the pointwise (reparameterization) derivative of the",
@@ -581,6 +592,39 @@ def write_report(
     ]
     lines += [f"![{f}]({f})" for f in figures]
     lines.append("")
+    return lines
+
+
+def write_report(
+    df: pd.DataFrame,
+    cfg,
+    out: str | Path,
+    *,
+    seconds: float | None = None,
+    floor_df: pd.DataFrame | None = None,
+) -> Path:
+    """Write ``oned.csv``, ``oned.md`` and the figures into ``out`` (and ``oned_floor.csv`` with
+    the SIGMA_FLOOR table when ``floor_df`` is given); return the md path. The markdown is the
+    ``_*_lines`` sections in order; a new section is one more function appended to ``lines``."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    df.to_csv(out / "oned.csv", index=False)
+    if floor_df is not None:
+        floor_df.to_csv(out / "oned_floor.csv", index=False)
+    figures = _figures(df, cfg, out)
+    order = list(cfg.estimators.keys())
+    h_err, h_grad = headline(df, "abs_error"), headline(df, "grad_error")
+    h_grad_rgb = headline(df, "grad_error_rgb")
+    ns = [int(n) for n in cfg.table_n if int(n) in set(df["n"])]
+    all_ns = sorted(set(int(n) for n in df["n"]))
+    lines = _intro_lines(cfg, out, seconds)
+    lines += _evals_lines(df, ns, order)
+    lines += _gradient_lines(h_grad, cfg, ns, order)
+    if floor_df is not None:
+        lines += _floor_lines(cfg, floor_df)
+    lines += _scene_lines(cfg, h_err, h_grad, h_grad_rgb, ns, all_ns, order)
+    lines += _ratio_lines(h_err, cfg, all_ns, order)
+    lines += _notes_lines(figures)
     md = out / "oned.md"
     md.write_text("\n".join(lines))
     return md

@@ -555,152 +555,176 @@ def papers_table() -> str:
     return pd.DataFrame(rows).to_markdown(index=False, disable_numparse=True)
 
 
-def write_report(
-    results_dir: Path,
-    out: Path,
-    title: str | None = None,
-    extra_sections: list[Path] | None = None,
-    at_times: list[float] | None = None,
-) -> tuple[Path, pd.DataFrame, list[str]]:
-    results_dir, out = Path(results_dir), Path(out)
-    df, records, problems = load_frame(results_dir)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig_dir = out.parent / f"{out.stem}_files"
-    fig_dir.mkdir(exist_ok=True)
-    name = title or out.stem
+def _header_lines(df: pd.DataFrame, records: list[dict], name: str) -> list[str]:
+    """Title, cell counts and provenance (or that no record was found)."""
     lines = [f"# Benchmark report: {name}", ""]
     if df.empty:
-        lines += ["No result records found.", ""]
-    else:
-        n_ok = int((df.status == STATUS_OK).sum())
+        return lines + ["No result records found.", ""]
+    n_ok = int((df.status == STATUS_OK).sum())
+    return lines + [
+        f"{len(df)} cells ({n_ok} ok, {len(df) - n_ok} failed) from result records.",
+        "",
+        "## Provenance",
+        "",
+        provenance(records),
+        "",
+    ]
+
+
+def _scene_table_lines(ok: pd.DataFrame, at_times: list[float] | None) -> list[str]:
+    """One scene's tables beyond the cell table: seed note and means, the n_color sweep, the
+    field × integrator pivot, PSNR at training times and the late-gain table."""
+    lines = []
+    note = one_seed_note(ok)
+    if note:
+        lines += [note, ""]
+    means = seed_mean_table(ok) if not ok.empty else None
+    if means:
+        lines += ["Mean over seeds (std: sample standard deviation):", "", means, ""]
+    if not ok.empty and budget_swept(ok):
         lines += [
-            f"{len(df)} cells ({n_ok} ok, {len(df) - n_ok} failed) from result records.",
+            "PSNR by colour evaluations per ray (n_color):",
             "",
-            "## Provenance",
+            n_color_table(ok),
             "",
-            provenance(records),
+            "Training seconds by n_color:",
+            "",
+            n_color_table(ok, "train_s", ".1f"),
             "",
         ]
-        comparisons = []
-        for scene, g in df.groupby("scene"):
-            lines += [f"## Scene `{scene}`", "", scene_table(g), ""]
-            ok = g[g.status == STATUS_OK]
-            note = one_seed_note(ok)
-            if note:
-                lines += [note, ""]
-            means = seed_mean_table(ok) if not ok.empty else None
-            if means:
-                lines += ["Mean over seeds (std: sample standard deviation):", "", means, ""]
-            if not ok.empty and budget_swept(ok):
-                lines += [
-                    "PSNR by colour evaluations per ray (n_color):",
-                    "",
-                    n_color_table(ok),
-                    "",
-                    "Training seconds by n_color:",
-                    "",
-                    n_color_table(ok, "train_s", ".1f"),
-                    "",
-                ]
-            if ok.integrator.nunique() > 1 and ok.field.nunique() > 1 and not budget_swept(ok):
-                lines += [
-                    "PSNR, field × integrator (mean ± std over seeds where several ran; ≈: "
-                    "within noise of the row's best, its paired 95% CI contains 0):",
-                    "",
-                    pivot_table(ok, "psnr"),
-                    "",
-                ]
-            if at_times and not ok.empty:
-                lines += [
-                    "PSNR at training time T, from each cell's anytime curve (the last "
-                    "checkpoint at or before T; held-out pixels, see curve_set in the records):",
-                    "",
-                    at_time_table(ok, at_times),
-                    "",
-                ]
-                late = late_gain_table(ok)
-                if late:
-                    lines += [
-                        "Still improving when the budget ended? PSNR on the curve's held-out "
-                        "pixels at the last step minus at the last checkpoint in the first half "
-                        "of the steps:",
-                        "",
-                        late,
-                        "",
-                    ]
-            if not ok.empty:
-                pc = paired_comparisons_by_budget(ok)
-                if pc:
-                    comparisons += [f"Scene `{scene}`:", "", pc, ""]
-            if not ok.empty:
-                tag = str(scene).replace("/", "_")
-                p1, p2 = fig_dir / f"{tag}_psnr_vs_time.png", fig_dir / f"{tag}_psnr_vs_samples.png"
-                plot_psnr_vs_time(ok, p1)
-                plot_psnr_vs_samples(ok, p2)
-                lines += [
-                    f"![PSNR vs train time]({_rel(p1, out.parent)})",
-                    f"![PSNR vs colour samples]({_rel(p2, out.parent)})",
-                    "",
-                ]
-                p4 = fig_dir / f"{tag}_curves.png"
-                if plot_curves(ok, p4):
-                    lines += [f"![PSNR vs training seconds]({_rel(p4, out.parent)})", ""]
-                p3 = fig_dir / f"{tag}_grid.png"
-                if image_grid(g, p3):
-                    lines += [
-                        "Test views: ground truth (top row), then each cell, each render beside "
-                        f"its error map |render − gt| (magma, black 0 to bright {ERROR_MAP_MAX}).",
-                        "",
-                        f"![image grid]({_rel(p3, out.parent)})",
-                        "",
-                    ]
-        if comparisons:
+    if ok.integrator.nunique() > 1 and ok.field.nunique() > 1 and not budget_swept(ok):
+        lines += [
+            "PSNR, field × integrator (mean ± std over seeds where several ran; ≈: "
+            "within noise of the row's best, its paired 95% CI contains 0):",
+            "",
+            pivot_table(ok, "psnr"),
+            "",
+        ]
+    if at_times and not ok.empty:
+        lines += [
+            "PSNR at training time T, from each cell's anytime curve (the last "
+            "checkpoint at or before T; held-out pixels, see curve_set in the records):",
+            "",
+            at_time_table(ok, at_times),
+            "",
+        ]
+        late = late_gain_table(ok)
+        if late:
             lines += [
-                "## Paired comparisons (95% CI)",
+                "Still improving when the budget ended? PSNR on the curve's held-out "
+                "pixels at the last step minus at the last checkpoint in the first half "
+                "of the steps:",
                 "",
-                "ΔPSNR = A − B, the mean over test views × seeds, paired by view and seed; "
-                f"95% bootstrap CI (scipy.stats.bootstrap, BCa, {V.N_RESAMPLES} resamples). "
-                "better / worse: the CI excludes 0.",
-                "",
-                *comparisons,
-            ]
-        failed = df[df.status != STATUS_OK]
-        if not failed.empty:
-            lines += [
-                "## Failed cells",
-                "",
-                _md(failed[["scene", "field", "integrator", "error"]]),
+                late,
                 "",
             ]
-        st = seed_table(df)
-        if st:
-            lines += [
-                "## The seed's linear + square study",
-                "",
-                "The seed's published numbers come from its own scenes and protocol; "
-                "our scenes (generated Lego-like meshes, white background) differ, "
-                "so compare orderings, not values.",
-                "",
-                st,
-                "",
-            ]
-            claims = seed_claims(df)
-            if claims:
-                lines += [
-                    "Which of the seed's orderings hold here: each claim A > B tested on our "
-                    "records with the paired 95% CI above (holds / reversed: the CI excludes 0 "
-                    "on the claimed / the opposite side). Each cell ran its field's own step "
-                    "budget; the 'PSNR at T s' tables above compare the same cells at equal "
-                    "training seconds.",
-                    "",
-                    claims,
-                    "",
-                ]
+    return lines
+
+
+def _scene_figure_lines(scene, g: pd.DataFrame, ok: pd.DataFrame, fig_dir: Path, md_dir: Path):
+    """One scene's figures (written into ``fig_dir``) and their markdown links."""
+    if ok.empty:
+        return []
+    tag = str(scene).replace("/", "_")
+    p1, p2 = fig_dir / f"{tag}_psnr_vs_time.png", fig_dir / f"{tag}_psnr_vs_samples.png"
+    plot_psnr_vs_time(ok, p1)
+    plot_psnr_vs_samples(ok, p2)
+    lines = [
+        f"![PSNR vs train time]({_rel(p1, md_dir)})",
+        f"![PSNR vs colour samples]({_rel(p2, md_dir)})",
+        "",
+    ]
+    p4 = fig_dir / f"{tag}_curves.png"
+    if plot_curves(ok, p4):
+        lines += [f"![PSNR vs training seconds]({_rel(p4, md_dir)})", ""]
+    p3 = fig_dir / f"{tag}_grid.png"
+    if image_grid(g, p3):
+        lines += [
+            "Test views: ground truth (top row), then each cell, each render beside "
+            f"its error map |render − gt| (magma, black 0 to bright {ERROR_MAP_MAX}).",
+            "",
+            f"![image grid]({_rel(p3, md_dir)})",
+            "",
+        ]
+    return lines
+
+
+def _scene_lines(df: pd.DataFrame, at_times, fig_dir: Path, md_dir: Path) -> list[str]:
+    """A section per scene (cell table, tables, figures), then every scene's paired
+    comparisons in one section."""
+    lines, comparisons = [], []
+    for scene, g in df.groupby("scene"):
+        ok = g[g.status == STATUS_OK]
+        lines += [f"## Scene `{scene}`", "", scene_table(g), ""]
+        lines += _scene_table_lines(ok, at_times)
+        if not ok.empty:
+            pc = paired_comparisons_by_budget(ok)
+            if pc:
+                comparisons += [f"Scene `{scene}`:", "", pc, ""]
+        lines += _scene_figure_lines(scene, g, ok, fig_dir, md_dir)
+    if comparisons:
+        lines += [
+            "## Paired comparisons (95% CI)",
+            "",
+            "ΔPSNR = A − B, the mean over test views × seeds, paired by view and seed; "
+            f"95% bootstrap CI (scipy.stats.bootstrap, BCa, {V.N_RESAMPLES} resamples). "
+            "better / worse: the CI excludes 0.",
+            "",
+            *comparisons,
+        ]
+    return lines
+
+
+def _failed_lines(df: pd.DataFrame) -> list[str]:
+    """The failed cells and their errors."""
+    failed = df[df.status != STATUS_OK]
+    if failed.empty:
+        return []
+    return ["## Failed cells", "", _md(failed[["scene", "field", "integrator", "error"]]), ""]
+
+
+def _seed_study_lines(df: pd.DataFrame) -> list[str]:
+    """The seed study's models beside its published PSNR, and which of its orderings hold."""
+    st = seed_table(df)
+    if not st:
+        return []
+    lines = [
+        "## The seed's linear + square study",
+        "",
+        "The seed's published numbers come from its own scenes and protocol; "
+        "our scenes (generated Lego-like meshes, white background) differ, "
+        "so compare orderings, not values.",
+        "",
+        st,
+        "",
+    ]
+    claims = seed_claims(df)
+    if claims:
+        lines += [
+            "Which of the seed's orderings hold here: each claim A > B tested on our "
+            "records with the paired 95% CI above (holds / reversed: the CI excludes 0 "
+            "on the claimed / the opposite side). Each cell ran its field's own step "
+            "budget; the 'PSNR at T s' tables above compare the same cells at equal "
+            "training seconds.",
+            "",
+            claims,
+            "",
+        ]
+    return lines
+
+
+def _extra_lines(extra_sections: list[Path] | None) -> list[str]:
+    """Each given markdown file that exists, verbatim (e.g. the nvs-perf section)."""
+    lines = []
     for sec in extra_sections or []:
         if Path(sec).exists():
             lines += [Path(sec).read_text().strip(), ""]
-    lines += published.published_section(df, records)  # per-scene papers' numbers, Kendall tau
-    lines += [
+    return lines
+
+
+def _papers_lines() -> list[str]:
+    """The papers' own NeRF-synthetic means, for context."""
+    return [
         "## Published numbers for context",
         "",
         "Mean test PSNR / SSIM on NeRF-synthetic (800×800, 8 scenes, paper-scale GPU "
@@ -709,8 +733,39 @@ def write_report(
         papers_table(),
         "",
     ]
-    if problems:
-        lines += ["## Invalid records (ignored)", ""] + [f"- {p}" for p in problems] + [""]
+
+
+def _invalid_lines(problems: list[str]) -> list[str]:
+    """The records that could not be read."""
+    if not problems:
+        return []
+    return ["## Invalid records (ignored)", ""] + [f"- {p}" for p in problems] + [""]
+
+
+def write_report(
+    results_dir: Path,
+    out: Path,
+    title: str | None = None,
+    extra_sections: list[Path] | None = None,
+    at_times: list[float] | None = None,
+) -> tuple[Path, pd.DataFrame, list[str]]:
+    """Write the report of ``results_dir``'s records to ``out`` (figures in ``<stem>_files/``);
+    return ``(out, the records' frame, the invalid records)``. The markdown is a sequence of
+    sections, each a function returning its lines: a new section is one more ``lines +=``."""
+    results_dir, out = Path(results_dir), Path(out)
+    df, records, problems = load_frame(results_dir)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig_dir = out.parent / f"{out.stem}_files"
+    fig_dir.mkdir(exist_ok=True)
+    lines = _header_lines(df, records, title or out.stem)
+    if not df.empty:
+        lines += _scene_lines(df, at_times, fig_dir, out.parent)
+        lines += _failed_lines(df)
+        lines += _seed_study_lines(df)
+    lines += _extra_lines(extra_sections)
+    lines += published.published_section(df, records)  # per-scene papers' numbers, Kendall tau
+    lines += _papers_lines()
+    lines += _invalid_lines(problems)
     out.write_text("\n".join(lines))
     return out, df, problems
 

@@ -33,64 +33,140 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
 from nvsbench.configs import CONFIG_DIR
+from nvsbench.methods.integrators.inversion import SIGMA_FLOOR
 
 CONFIG_PATH = str(CONFIG_DIR)
 P_OF_T_POINTS = 4000  # grid of the p(t) curves in the figure (plot resolution only)
 PLOT_FLOOR = 1e-17  # errors are clipped to this on log axes (float64 rounding level)
 
 
-# The report's section on the bias of the pointwise density gradient (issue 12).
-MISSING_TERM = [
-    "## The missing term: density gradients across empty space",
-    "",
-    "The opacity-inversion estimators differentiate C = ∫_0^{y_max} c(O⁻¹(y)) dy pointwise",
-    "(positions carry the implicit-function gradient). Where σ ≡ 0 on a gap (a, b), O⁻¹ jumps",
-    "from a to b at the level O(a), and moving the jump changes C by a term that no pointwise",
-    "derivative contains, whatever N. Per density knot k with hat function φ_k the missing part",
-    "of J_k = ∂C/∂σ_k is (`bench.oned.gap_correction`)",
-    "",
-    "    ΔJ_k = Σ_gaps [ T(a) ∫_a^b (c(t) − c(b)) φ_k(t) dt + (c(a) − c(b)) T(a) ∂Λ(a)/∂σ_k ]",
-    "",
-    "(a trailing gap ends at the last knot, whose colour is c(b)). The first term is density",
-    "added inside the gap absorbing light of the gap's colour, where no quantile sample ever",
-    "lands; the second is the jump level O(a) moving with the density in front of the gap, so",
-    "it reaches knots far in front of a gap (on glass the first slab's own knots get ≈ 0). The",
-    "row `ours_unbiased_dj` is ours_unbiased's Jacobian plus this analytic ΔJ: it converges",
-    "(wall 1.1e-3 and glass 5e-8 at N = 10⁴; the wall's residual falls as N^-1/2 from the",
-    "1/σ singularity where its front ramp starts at σ = 0), so ΔJ is all that is missing.",
-    "ΔJ needs the gaps, which a 3D field does not declare.",
-    "",
-    "`ours_mis` (`methods/integrators/ours_mis.py`) estimates the density path of the gradient",
-    "as a t-integral instead: ∇C = ∫ p ∇c dt + ∫ c ∇p dt with p = σT and",
-    "∇p = T(∇σ − σ∇Λ(t)). The first term is ours_unbiased's colour gradient at detached",
-    "positions; the second takes the n_q = N − M opacity-quantile samples (density p/y_max)",
-    "and M = N/4 samples stratified uniformly in t (density 1/L), all detached, with the",
-    "balance heuristic N q(t) = n_q p(t)/y_max + M/L:",
-    "",
-    "    ∫ c ∇p dt ≈ Σ_s (c_s − b) ∇p_s / (N q(t_s)) + b ∇y_max,   b = sg(C / y_max),",
-    "",
-    "unbiased (∫ ∇p dt = ∇y_max) with weights bounded by L/M. The returned colour is",
-    "sg(C_val) + (S − sg(S)) with C_val the stratified opacity-quantile estimate on the n_q",
-    "samples, so its value is ours_unbiased's with n_samples = N − M and the same random",
-    "numbers (in evaluation without gradients all N samples are quantiles: exactly",
-    "ours_unbiased). `ours_mis_half` is the same with M = N/2.",
-    "",
-]
+# "Falls with N": the mean error at the largest N is at least this factor below the smallest N's.
+# Far above the seed-to-seed noise of a mean over the study's seeds, so noise alone does not
+# pass; a factor this large over the table's budgets is what convergence looks like there.
+FALLS_FACTOR = 2.0
 
-# What the SIGMA_FLOOR table decided (issue 12, item 2).
-FLOOR_VERDICT = [
-    "Verdict: at the budgets that train (N ≤ 128) every floor gives the same biased gradient",
-    "(about 1.37: a haze of opacity 2e-4 is sampled by N·2e-4 < 1 of the quantiles), and",
-    "without the damping the estimator's heavy tail shows at N = 1024 (std 2.2) before it",
-    "converges (0.25 at N = 10⁴). The floor is not what makes the gradient wrong at practical N,",
-    "and removing it does not make it right. SIGMA_FLOOR therefore stays 1e-3, the default of",
-    "every existing integrator (it bounds |∂t/∂Λ| by 1e3, which keeps float32 training steps",
-    "finite where a sample sits on the edge of empty space), so no existing number changes;",
-    "it is now a constructor argument (`sigma_floor`) of the opacity-inversion integrators, which",
-    "this table varies. ours_mis's positions carry no IFT gradient, so the floor does not",
-    "enter it, and it is the row that converges here as on wall.",
-    "",
-]
+
+def _mean_at(h: pd.DataFrame, scene: str, est: str, n: int) -> float | None:
+    """The headline mean of ``est`` on ``scene`` at budget ``n`` (None where it did not run)."""
+    r = h[(h["scene"] == scene) & (h["estimator"] == est) & (h["n"] == n)]
+    v = float(r["mean"].iloc[0]) if len(r) else np.nan
+    return v if np.isfinite(v) else None
+
+
+def trend(first: float, last: float) -> str:
+    """``"falls"`` / ``"grows"`` when ``last`` is :data:`FALLS_FACTOR` below / above ``first``,
+    else ``"flat"``."""
+    if last * FALLS_FACTOR <= first:
+        return "falls"
+    if last >= first * FALLS_FACTOR:
+        return "grows"
+    return "flat"
+
+
+def gradient_findings(h: pd.DataFrame, scenes, ns, order) -> list[str]:
+    """Per scene, from the headline means ``h``: which estimator has the lowest error at the
+    largest N (and how far below the next it is), and whose error falls with N and whose not."""
+    lines = []
+    lo, hi = int(ns[0]), int(ns[-1])
+    for scene in map(str, scenes):
+        at_hi = {e: v for e in order if (v := _mean_at(h, scene, e, hi)) is not None}
+        if not at_hi:
+            continue
+        ranked = sorted(at_hi, key=at_hi.get)
+        best = ranked[0]
+        text = f"- {scene}: lowest at N={hi}: {best} ({at_hi[best]:.3g})"
+        if len(ranked) > 1:
+            nxt = ranked[1]
+            ratio = at_hi[nxt] / max(at_hi[best], 1e-300)
+            text += f", {ratio:.3g}× below the next, {nxt} ({at_hi[nxt]:.3g})"
+        if lo < hi:
+            kinds: dict[str, list[str]] = {"falls": [], "flat": [], "grows": []}
+            for e in order:
+                first, last = _mean_at(h, scene, e, lo), _mean_at(h, scene, e, hi)
+                if first is not None and last is not None:
+                    kinds[trend(first, last)].append(e)
+            text += f"; from N={lo} to N={hi} it falls by {FALLS_FACTOR:g}× or more for "
+            rest = kinds["flat"] + kinds["grows"]
+            if not rest:
+                text += "every estimator"
+            else:
+                text += f"{', '.join(kinds['falls']) or 'none'}; not for {', '.join(rest)}"
+        lines.append(text + ".")
+    return lines
+
+
+def gap_term_finding(h: pd.DataFrame, scenes, ns) -> list[str]:
+    """Where ours_unbiased's density-gradient error does not fall with N but that of
+    ours_unbiased_dj (the same plus the analytic ΔJ) does: there ΔJ is what was missing."""
+    lo, hi = int(ns[0]), int(ns[-1])
+    if lo >= hi or not {"ours_unbiased", "ours_unbiased_dj"} <= set(h["estimator"]):
+        return []
+    fixed = []
+    for scene in map(str, scenes):
+        trends = []
+        for e in ("ours_unbiased", "ours_unbiased_dj"):
+            first, last = _mean_at(h, scene, e, lo), _mean_at(h, scene, e, hi)
+            trends.append(None if first is None or last is None else trend(first, last))
+        if trends[0] != "falls" and trends[1] == "falls":
+            fixed.append(scene)
+    if not fixed:
+        return [
+            f"No profile here where ours_unbiased's error fails to fall from N={lo} to N={hi} "
+            "and ours_unbiased_dj's falls.",
+            "",
+        ]
+    return [
+        f"On {', '.join(fixed)} ours_unbiased's error does not fall from N={lo} to N={hi} and "
+        "ours_unbiased_dj's does: adding ΔJ is what makes the pointwise gradient converge there.",
+        "",
+    ]
+
+
+def floor_findings(fdf: pd.DataFrame, train_max_n: int) -> list[str]:
+    """What the SIGMA_FLOOR table shows, from its own rows (train mode): whether the floors
+    agree at the summary tables' budgets (N ≤ ``train_max_n``: their means within twice the largest
+    standard error), whose error falls from the smallest to the largest N (each floor, and each
+    estimator without IFT), and the largest seed spread."""
+    train = fdf[fdf["mode"] == "train"]
+    g = train.groupby(["estimator", "floor", "n"], dropna=False)["grad_error"]
+    s = g.agg(["mean", "std", "count"]).reset_index()
+    ns = sorted(set(int(n) for n in s["n"]))
+    floors = s[s["floor"].notna()]
+    lines = []
+    low = floors[floors["n"] <= train_max_n]
+    if len(low):
+        agree = all(
+            k["mean"].max() - k["mean"].min() <= 2 * (k["std"] / np.sqrt(k["count"])).max()
+            for _, k in low.groupby("n")
+        )
+        span = f"{low['mean'].min():.3g}–{low['mean'].max():.3g}"
+        lines.append(
+            f"At N ≤ {train_max_n} (the summary tables' budgets) every floor gives the same error "
+            f"({span}, within twice the standard error over seeds)."
+            if agree
+            else f"At N ≤ {train_max_n} the floors' errors differ ({span})."
+        )
+    falls, not_falls = [], []
+    for (est, floor), k in s.groupby(["estimator", "floor"], dropna=False):
+        k = k.set_index("n")["mean"]
+        if ns[0] < ns[-1] and ns[0] in k.index and ns[-1] in k.index:
+            label = f"{est} (no IFT)" if np.isnan(floor) else f"floor {floor:g}"
+            first, last = float(k[ns[0]]), float(k[ns[-1]])
+            words = f"{label} ({first:.3g} → {last:.3g})"
+            (falls if trend(first, last) == "falls" else not_falls).append(words)
+    if falls or not_falls:
+        lines.append(
+            f"From N={ns[0]} to N={ns[-1]} the error falls by {FALLS_FACTOR:g}× or more for "
+            f"{', '.join(falls) or 'none'}; not for {', '.join(not_falls) or 'none'}."
+        )
+    if s["std"].notna().any():
+        w = s.loc[s["std"].idxmax()]
+        label = f"{w['estimator']} (no IFT)" if np.isnan(w["floor"]) else f"floor {w['floor']:g}"
+        lines.append(
+            f"The largest seed spread: std {w['std']:.2g} around a mean of {w['mean']:.3g} at "
+            f"N={int(w['n'])}, {label}."
+        )
+    return lines + ["", "Why SIGMA_FLOOR stays what it is: docs/design.md §5 (Gradients).", ""]
 
 
 def integrator_kwargs(spec, n: int) -> dict:
@@ -432,7 +508,11 @@ def _intro_lines(cfg, out: Path, seconds: float | None) -> list[str]:
     lines += [
         "Command: `nvs-oned "
         + f"out={out.as_posix()}`"
-        + (f" ({seconds:.1f} s on a shared 2-core CPU)." if seconds is not None else "."),
+        + (
+            f" ({seconds:.1f} s, {torch.get_num_threads()} torch thread(s))."
+            if seconds is not None
+            else "."
+        ),
         "",
         "One ray through each 1D volume (density and colour piecewise linear between knots,",
         "float64). Ground truth is the closed-form colour C = ∫σTc dt and its Jacobian",
@@ -487,37 +567,47 @@ def _evals_lines(df: pd.DataFrame, ns, order) -> list[str]:
 
 
 def _gradient_lines(h_grad: pd.DataFrame, cfg, ns, order) -> list[str]:
-    """The missing term of the pointwise gradient, then the density-gradient error table."""
-    lines = list(MISSING_TERM)
-    lines += [
+    """The missing term of the pointwise gradient (a reference to its derivation), the
+    density-gradient error table and what it shows."""
+    lines = [
+        "## The missing term: density gradients across empty space",
+        "",
+        "Where σ ≡ 0 between matter the opacity-inversion estimators' pointwise gradient misses",
+        "a term ΔJ whatever N; ΔJ and `ours_mis`, which estimates it, are derived in the module",
+        "docstring of `methods/integrators/ours_mis.py`. The row `ours_unbiased_dj` is",
+        "ours_unbiased's Jacobian plus the analytic ΔJ of the profile's known gaps",
+        "(`bench.oned.gap_correction`; a 3D field declares no gaps, so it is a 1D reference).",
+        "",
         "Density-gradient error ‖J_est − J_exact‖_F / ‖J_exact‖_F (mean over seeds in train",
         "mode; ours_trapezoid: its one deterministic value):",
         "",
         _grad_summary(h_grad, cfg.scenes, ns, order),
         "",
     ]
-    return lines
+    lines += gradient_findings(h_grad, cfg.scenes, ns, order) + [""]
+    return lines + gap_term_finding(h_grad, cfg.scenes, ns)
 
 
 def _floor_lines(cfg, floor_df: pd.DataFrame) -> list[str]:
-    """The SIGMA_FLOOR section: the profile, the table per floor and what it decided."""
+    """The SIGMA_FLOOR section: the profile, the table per floor and what it shows."""
     from nvsbench.scenes.volumes1d import load_profile
 
     fs = cfg.floor_study
     p = load_profile(str(fs.scene))
+    haze = min(float(v) for v in p.sigma)
     lines = [
         "## SIGMA_FLOOR",
         "",
         f"Profile `{fs.scene}`: t = {list(p.t)},",
-        f"σ = {list(p.sigma)} (the wall behind a haze of σ = 1e-4 instead of empty",
-        "space). The estimator is unbiased here for every",
+        f"σ = {list(p.sigma)} (the wall behind a haze of σ = {haze:g} instead of empty",
+        "space). In the limit of many samples the estimator is unbiased here for every",
         "floor at or below the haze density, and biased for larger floors. Density-gradient",
         f"error, mean ± std over {int(fs.seeds)} seeds (train mode), `oned_floor.csv`:",
         "",
         floor_table(floor_df),
         "",
     ]
-    return lines + FLOOR_VERDICT
+    return lines + floor_findings(floor_df, max(int(n) for n in cfg.table_n))
 
 
 def _scene_lines(cfg, h_err, h_grad, h_grad_rgb, ns, all_ns, order) -> list[str]:
@@ -583,7 +673,8 @@ def _notes_lines(figures: list[str]) -> list[str]:
         "  the empty stretch before the wall) — moving the jump changes the colour by a boundary",
         "  term that no pointwise derivative sees, so those knots' gradients differ from the",
         "  exact ones whatever N. Quadrature-type estimators see that density directly.",
-        "- Positions carry ∂t/∂Φ = −(∂Λ/∂Φ − ∂τ/∂Φ)/σ; below σ = SIGMA_FLOOR = 1e-3 the 1/σ",
+        "- Positions carry ∂t/∂Φ = −(∂Λ/∂Φ − ∂τ/∂Φ)/σ; below σ = SIGMA_FLOOR = "
+        f"{SIGMA_FLOOR:g} the 1/σ",
         "  is replaced by σ/SIGMA_FLOOR² (`methods.integrators.inversion`), so a sample where",
         "  density vanishes does not move. ours_mis's positions carry no gradient at all.",
         "",

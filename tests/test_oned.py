@@ -8,9 +8,20 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 from omegaconf import OmegaConf
 
-from nvsbench.bench.oned import CONFIG_DIR, headline, run_study, write_report
+from nvsbench.bench.oned import (
+    CONFIG_DIR,
+    FALLS_FACTOR,
+    floor_findings,
+    gap_term_finding,
+    gradient_findings,
+    headline,
+    run_study,
+    trend,
+    write_report,
+)
 
 COLUMNS = {
     "scene",
@@ -109,3 +120,101 @@ def test_cli_writes_only_into_out(tmp_path):
         "oned_p_of_t.png",
     } <= {p.name for p in out.iterdir()}
     assert "## SIGMA_FLOOR" in (out / "oned.md").read_text()
+
+
+def headline_rows(values: dict) -> pd.DataFrame:
+    """A headline table ``{(scene, estimator, n): mean}`` (std NaN, as for deterministic rows)."""
+    return pd.DataFrame(
+        [
+            {"scene": s, "estimator": e, "n": n, "mean": v, "std": np.nan}
+            for (s, e, n), v in values.items()
+        ]
+    )
+
+
+def test_trend_uses_the_falls_factor_both_ways():
+    assert trend(1.0, 1.0 / FALLS_FACTOR) == "falls"
+    assert trend(1.0, 0.9 / FALLS_FACTOR + 0.1) == "flat"
+    assert trend(1.0, FALLS_FACTOR) == "grows"
+
+
+def test_gradient_findings_follow_the_numbers_and_flip_with_them():
+    a_converges = {
+        ("s", "A", 8): 1.0,
+        ("s", "A", 128): 0.01,
+        ("s", "B", 8): 1.0,
+        ("s", "B", 128): 0.9,
+    }
+    (line,) = gradient_findings(headline_rows(a_converges), ["s"], [8, 128], ["A", "B"])
+    assert "lowest at N=128: A (0.01), 90× below the next, B (0.9)" in line
+    assert "falls by 2× or more for A; not for B." in line
+    b_converges = {
+        ("s", "A", 8): 1.0,
+        ("s", "A", 128): 0.95,
+        ("s", "B", 8): 1.0,
+        ("s", "B", 128): 0.001,
+    }
+    (line,) = gradient_findings(headline_rows(b_converges), ["s"], [8, 128], ["A", "B"])
+    assert "lowest at N=128: B (0.001)" in line and "for B; not for A." in line
+    both = {**a_converges, ("s", "B", 128): 0.02}
+    (line,) = gradient_findings(headline_rows(both), ["s"], [8, 128], ["A", "B"])
+    assert line.endswith("for every estimator.")
+
+
+def test_gap_term_finding_names_only_profiles_that_dj_fixes():
+    vals = {
+        ("wall", "ours_unbiased", 8): 1.36,
+        ("wall", "ours_unbiased", 128): 1.37,
+        ("wall", "ours_unbiased_dj", 8): 0.05,
+        ("wall", "ours_unbiased_dj", 128): 0.01,
+        ("fog", "ours_unbiased", 8): 0.06,
+        ("fog", "ours_unbiased", 128): 0.002,
+        ("fog", "ours_unbiased_dj", 8): 0.06,
+        ("fog", "ours_unbiased_dj", 128): 0.002,
+    }
+    (line, _) = gap_term_finding(headline_rows(vals), ["fog", "wall"], [8, 128])
+    assert line.startswith("On wall ours_unbiased's error does not fall")
+    vals[("wall", "ours_unbiased_dj", 128)] = 0.04  # no longer falls by the factor
+    (line, _) = gap_term_finding(headline_rows(vals), ["fog", "wall"], [8, 128])
+    assert line.startswith("No profile here")
+
+
+def floor_rows(means: dict, spread: float = 0.01, seeds: int = 4) -> pd.DataFrame:
+    """Train-mode SIGMA_FLOOR rows ``{(estimator, floor, n): mean}``: seeds at mean ± spread."""
+    rows = []
+    for (est, floor, n), m in means.items():
+        for s in range(seeds):
+            err = m + spread * (1 if s % 2 else -1)
+            rows.append(
+                {
+                    "estimator": est,
+                    "floor": floor,
+                    "n": n,
+                    "mode": "train",
+                    "seed": s,
+                    "grad_error": err,
+                }
+            )
+    return pd.DataFrame(rows)
+
+
+def test_floor_findings_follow_the_table_and_flip_with_it():
+    means = {
+        ("ours_unbiased", 0.0, 8): 1.36,
+        ("ours_unbiased", 0.0, 10000): 0.25,
+        ("ours_unbiased", 1e-3, 8): 1.36,
+        ("ours_unbiased", 1e-3, 10000): 1.36,
+        ("ours_mis", np.nan, 8): 0.84,
+        ("ours_mis", np.nan, 10000): 0.0007,
+    }
+    text = " ".join(floor_findings(floor_rows(means), 128))
+    assert "At N ≤ 128 (the summary tables' budgets) every floor gives the same error" in text
+    assert (
+        "falls by 2× or more for ours_mis (no IFT) (0.84 → 0.0007), floor 0 (1.36 → 0.25)" in text
+    )
+    assert "not for floor 0.001 (1.36 → 1.36)" in text
+    means[("ours_unbiased", 1e-3, 8)] = 2.0  # the floors now disagree at a training budget
+    means[("ours_unbiased", 0.0, 10000)] = 1.3  # and floor 0 no longer converges
+    text = " ".join(floor_findings(floor_rows(means), 128))
+    assert "At N ≤ 128 the floors' errors differ (1.36–2)" in text
+    assert "not for floor 0 (1.36 → 1.3), floor 0.001" in text

@@ -206,15 +206,12 @@ def build_integrator(spec, n: int):
 
 def gap_correction(t_knots: torch.Tensor, sigma: torch.Tensor, rgb: torch.Tensor) -> np.ndarray:
     """ΔJ ``[3, K]``: what the pointwise (reparameterized) derivative of an opacity-quantile
-    estimator misses of ∂C/∂σ_k as N → ∞, for a profile whose gaps (maximal runs of segments with
-    σ = 0 at both knots) are known exactly (reports/oned.md, "The missing term"):
+    estimator misses of ∂C/∂σ_k as N → ∞ (derived in :mod:`methods.integrators.ours_mis`), for
+    a profile whose gaps (maximal runs of segments with σ = 0 at both knots) are known exactly.
 
-        ΔJ_k = Σ_gaps (a, b) [ T(a) ∫_a^b (c(t) - c(b)) φ_k(t) dt + (c(a) - c(b)) T(a) ∂Λ(a)/∂σ_k ]
-
-    with φ_k the hat function of knot k (σ is linear in its knots). A trailing gap ends at the
-    last knot, whose colour is c(b). On a segment of length h with colours c_j, c_{j+1} the
-    integral is closed form: ∫_0^1 (c(u) - c_b)(1 - u) h du = h [(c_j - c_b)/3 + (c_{j+1} - c_b)/6]
-    for the hat of knot j, and the mirror image for knot j + 1.
+    σ is linear in its knots (hat functions φ_k), so on a gap segment of length h with colours
+    c_j, c_{j+1} the gap integral is closed form: ∫_0^1 (c(u) - c_b)(1 - u) h du =
+    h [(c_j - c_b)/3 + (c_{j+1} - c_b)/6] for the hat of knot j, the mirror image for knot j + 1.
 
     Args:
         t_knots: ``[K]``; sigma: ``[K]`` (σ_k ≥ 0); rgb: ``[K, 3]``.

@@ -64,7 +64,8 @@ def resolve_device(name: str) -> str:
 def resolve_threads(cfg: DictConfig) -> int:
     """Torch threads for this job: ``threads`` if set, else cores / parallel jobs (≥ 1).
 
-    Oversubscribing the cores (every joblib worker using all of them) made training 2–3× slower.
+    Oversubscribing the cores (every joblib worker using all of them) slows training several
+    times over (docs/design.md §11).
     """
     if cfg.get("threads"):
         return int(cfg.threads)

@@ -9,10 +9,11 @@ parameter ``t`` is a Euclidean distance from the camera centre.
 Every consumer — the renderer checks, training, evaluation — generates rays through
 :func:`generate_rays`, so the convention lives in exactly one place.
 
-This module is numpy only, so generating a scene (``nvs-scene``) never imports torch (about
-5 s of a cold start). The torch ray functions — :func:`generate_rays`, :func:`ray_aabb`,
-:func:`pixel_directions_camera` and ``PARALLEL_EPS`` — live in :mod:`nvsbench.scenes.camera_rays`
-and are importable from here too: the first access loads that module (and torch).
+This module is numpy only, so generating a scene (``nvs-scene``) never imports torch (most of
+a cold start; docs/design.md §11). The torch ray functions — :func:`generate_rays`,
+:func:`ray_aabb`, :func:`pixel_directions_camera` and ``PARALLEL_EPS`` — live in
+:mod:`nvsbench.scenes.camera_rays` and are importable from here too: the first access loads
+that module (and torch).
 """
 
 from __future__ import annotations

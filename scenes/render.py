@@ -21,8 +21,8 @@ What comes out, per view:
   ray through the pixel centre, float32 ``[H, W]``; **0 where nothing is hit** (pyrender's
   convention, kept). It comes from an extra segmentation pass, which pyrender rasterises
   without multisampling (the depth read back from an MSAA pass is one sample's, off the pixel
-  centre: measured ~0.01 units median error against ray casting at 48 px), with the principal
-  point shifted so a fine pixel sits on each coarse pixel centre (measured error ~1e-5).
+  centre), with the principal point shifted so a fine pixel sits on each coarse pixel centre
+  (both routes' errors against ray casting: docs/design.md §11).
 - Fixed world lights (:data:`LIGHTS`), not a head-light, so shading and highlights are tied to
   the world and move with the viewer.
 """

@@ -29,9 +29,9 @@ INK = {
     "cream": (235, 220, 180),
 }
 # Decals sit this far (design units) in front of the face they are printed on: ~0.004 world
-# units in lego_city, ~0.15 px. At 0.01 a decal's edge pixels changed between two builds of the
-# same scene (measured: one pixel in three 48 px views, about one build in five; pyrender draws
-# its nodes in set order, so depth near-ties resolve differently); at 0.04 none did in 14.
+# units in lego_city, ~0.15 px. Closer, a decal's edge pixels can change between two builds of
+# the same scene (pyrender draws its nodes in set order, so depth near-ties resolve
+# differently); why 0.04: docs/design.md §11.
 DECAL_OFFSET = 0.04
 
 

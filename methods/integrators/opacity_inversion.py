@@ -99,8 +99,7 @@ def refine_knots(
     The positions are detached, as NeRF's fine samples are: they say where σ is sampled, and
     the spline stays differentiable in σ at every knot. (Attaching the implicit-function
     gradient to them as well, so that the gradient flows through the field's spatial
-    derivative at these knots, made nerf on lego_truck train to 18.9 dB instead of 29.4 dB
-    at the standard budget, and 1.6× slower.)
+    derivative at these knots, trained worse and slower: docs/design.md §11.)
     """
     with torch.no_grad():
         sigma = knots_sigma.detach()

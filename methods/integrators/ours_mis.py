@@ -10,10 +10,13 @@ part of ∂C/∂σ_k is (``bench.oned.gap_correction`` evaluates it on the 1D pr
 
     ΔJ_k = Σ_gaps [ T(a) ∫_a^b (c(t) - c(b)) φ_k(t) dt + (c(a) - c(b)) T(a) ∂Λ(a)/∂σ_k ],
 
-whatever the number of samples: the first term is density added inside the gap, which absorbs
-light of the gap's colour (no sample ever lands there), the second the jump level y_a moving
-with the density in front of the gap. Where σ > 0 but tiny the pointwise derivative is
+whatever the number of samples (a trailing gap ends at the last knot, whose colour is c(b)):
+the first term is density added inside the gap, which absorbs light of the gap's colour (no
+sample ever lands there), the second the jump level y_a moving with the density in front of
+the gap, so it reaches knots far in front of a gap. ΔJ needs the gaps, which a 3D field does
+not declare; hence the estimator below. Where σ > 0 but tiny the pointwise derivative is
 unbiased but needs N·O(gap) ≫ 1 samples, and SIGMA_FLOOR's damping of 1/σ makes it biased.
+This docstring is the one derivation of ΔJ; the 1D report and ``gap_correction`` cite it.
 
 The estimator
 -------------
@@ -77,10 +80,8 @@ from nvsbench.methods.integrators.sampling import stratified_levels
 from nvsbench.methods.rays import Rays
 
 # Share M / N of the colour evaluations spent on samples uniform in t (the defensive part of the
-# mixture). 1D study (reports/oned.md, mean density-gradient error at N = 8 / 32 / 128): wall
-# 0.84 / 0.16 / 0.019 at 1/4, 0.45 / 0.062 / 0.013 at 1/2 (ours_mis_half), 1.6-2.9x worse
-# than 1/4 at 1/8; but the colour value has (1 - M/N)·N samples: at 1/2 its error is 1.5-2.2x
-# that at 1/4 (fog). 1/4 is the compromise; which trains better in 3D is not measured yet.
+# mixture): more M lowers the density-gradient error, fewer leaves more quantiles for the colour
+# value. Why 1/4: docs/design.md §11 ("ours_mis's uniform fraction").
 UNIFORM_FRACTION = 0.25
 
 

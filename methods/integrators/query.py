@@ -40,7 +40,7 @@ def query_field(field, rays: Rays, t: Tensor, *, color: bool = True) -> FieldSam
         mask = None
     if mask is not None:
         # index_select / index_copy rather than indexing / index_put: the same values and
-        # gradients (the indices are unique), about 2x faster forward and backward on the CPU
+        # gradients (the indices are unique), faster on the CPU (docs/design.md §11)
         idx = mask.nonzero(as_tuple=True)[0]
         flat_x = flat_x.index_select(0, idx)
     n_eval = flat_x.shape[0]

@@ -142,7 +142,7 @@ def floor_findings(fdf: pd.DataFrame, train_max_n: int) -> list[str]:
         span = f"{low['mean'].min():.3g}–{low['mean'].max():.3g}"
         lines.append(
             f"At N ≤ {train_max_n} (the summary tables' budgets) every floor gives the same error "
-            f"({span}, within twice the standard error over seeds)."
+            f"at each N ({span} over those N; within twice the standard error over seeds)."
             if agree
             else f"At N ≤ {train_max_n} the floors' errors differ ({span})."
         )

@@ -20,6 +20,7 @@ import torch
 from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
+from nvsbench.bench import catalog
 from nvsbench.bench.compile import compile_for_training
 from nvsbench.bench.data import rays_from_images
 from nvsbench.bench.evaluate import render_batch
@@ -28,8 +29,9 @@ from nvsbench.bench.train import make_optimizer, step_loss
 from nvsbench.configs import CONFIG_DIR
 from nvsbench.scenes.cameras import generate_rays, ray_aabb
 
-ALL_FIELDS = "nerf,nerf_sh,nsvf,dvgo,plenoxels,ngp,ours_grid"
-ALL_INTEGRATORS = "quadrature,hierarchical,ours_trapezoid,ours_unbiased,ours_hierarchical"
+# The defaults: what the sweeps' ${every:GROUP} runs (bench/catalog.py).
+ALL_FIELDS = catalog.sweep("field")
+ALL_INTEGRATORS = catalog.sweep("integrator")
 MATMUL_N = 2048  # square fp32 matmul used to measure the machine's peak
 # Column formats of the markdown table: fixed decimals and thousands separators, never 7.23e+03.
 PERF_FORMATS = {

@@ -26,7 +26,7 @@ import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
-from nvsbench.bench import claims, sweep
+from nvsbench.bench import catalog, claims, sweep  # catalog: ${every:GROUP}
 from nvsbench.bench import results as R
 from nvsbench.bench.data import RayBatch, rays_from_images
 from nvsbench.bench.evaluate import checkpoint_steps, curve_pixels, evaluate_views, pixel_psnr
@@ -36,6 +36,7 @@ from nvsbench.configs import CONFIG_DIR as CONFIG_ROOT
 from nvsbench.scenes import suite  # suite hook: ${nerf_synthetic_scenes:ROOT}, location_free
 
 suite.register_resolvers()
+catalog.register_resolvers()
 
 # Keys of the composed config that name *where* and *how often* things run, not *what* is
 # measured: they are left out of the cell's identity (its config hash).

@@ -11,8 +11,8 @@ hydra:
   sweeper:
     params:
       scene: lego_truck,lego_brick,lego_glass
-      field: nerf,nerf_sh,nsvf,dvgo,plenoxels,ngp,ours_grid
-      integrator: quadrature,hierarchical,ours_trapezoid,ours_unbiased,ours_hierarchical,ours_mis
+      field: ${every:field}             # all but *_paper, seed-study variants (bench/catalog.py)
+      integrator: ${every:integrator}   # all but *_paper
       seed: 0,1,2   # three seeds: paired comparisons cover seed-to-seed spread
   callbacks:
     report:

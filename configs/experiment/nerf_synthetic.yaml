@@ -27,7 +27,7 @@ hydra:
     params:
       # Scenes found under suite_root; missing ones are named once and not run.
       suite_scene: ${nerf_synthetic_scenes:${suite_root}}
-      field: nerf,nerf_sh,nsvf,dvgo,plenoxels,ngp,ours_grid
+      field: ${every:field}             # all but *_paper, seed-study variants (bench/catalog.py)
       integrator: quadrature
   callbacks:
     report:

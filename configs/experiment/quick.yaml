@@ -11,8 +11,8 @@ results_dir: results/quick
 hydra:
   sweeper:
     params:
-      field: nerf,nerf_sh,nsvf,dvgo,plenoxels,ngp,ours_grid
-      integrator: quadrature,hierarchical,ours_trapezoid,ours_unbiased,ours_hierarchical,ours_mis
+      field: ${every:field}             # all but *_paper, seed-study variants (bench/catalog.py)
+      integrator: ${every:integrator}   # all but *_paper
   callbacks:
     report:
       _target_: nvsbench.bench.report.ReportCallback

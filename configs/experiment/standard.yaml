@@ -13,7 +13,7 @@ hydra:
   sweeper:
     params:
       scene: lego_truck,lego_city
-      field: nerf,nerf_sh,nsvf,dvgo,plenoxels,ngp,ours_grid
+      field: ${every:field}             # all but *_paper, seed-study variants (bench/catalog.py)
       integrator: quadrature
       seed: 0,1,2   # three seeds: paired comparisons cover seed-to-seed spread
   callbacks:

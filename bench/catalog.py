@@ -1,0 +1,78 @@
+"""What "every field" and "every integrator" mean: the configs of a group, less a rule written once.
+
+    hydra.sweeper.params:
+      field: ${every:field}            # dvgo,nerf,nerf_sh,ngp,nsvf,ours_grid,plenoxels
+      integrator: ${every:integrator}
+
+A config added to ``configs/field/`` or ``configs/integrator/`` (``docs/adding_a_method.md``)
+is in every sweep that says ``${every:GROUP}`` and in ``nvs-perf``'s defaults with no list
+edited. Left out are the names :data:`NOT_IN_EVERY` matches: paper-scale variants (``*_paper``,
+far too large for a sweep of every method) and the seed study's variants of nerf and ours_grid
+(``experiment=seed_table`` runs them beside those two). Experiments that study a chosen subset
+(equal_cost, rvs_grids, seed_table, ...) keep their explicit lists.
+
+The names come from Hydra's config loader when a Hydra app is composing (the same listing as the
+override grammar's ``glob(*)``, so configs on an added search path count), else from the
+package's own ``configs/`` folder; either way sorted, as ``glob`` sorts them. The choice of a
+cell is a plain override (``field=nerf``), so no cell's config, and no config hash, depends on
+how its sweep was written.
+"""
+
+from __future__ import annotations
+
+from fnmatch import fnmatchcase
+
+from hydra.core.global_hydra import GlobalHydra
+from omegaconf import OmegaConf
+
+from nvsbench.configs import CONFIG_DIR
+
+# Resolver name used in configs/experiment/*.yaml: ${every:field}, ${every:integrator}.
+RESOLVER = "every"
+# Config names no ${every:GROUP} sweep runs, as fnmatch patterns: "*" applies to every group.
+NOT_IN_EVERY: dict[str, tuple[str, ...]] = {
+    "*": ("*_paper",),  # paper-scale variants
+    "field": ("nerf_square", "fourier_square", "fourier15", "ours_grid15", "ours_grid31"),
+}
+
+
+class CatalogError(ValueError):
+    """A config group with no config to sweep."""
+
+
+def group_options(group: str) -> list[str]:
+    """Every config name of ``group``, sorted: from the running Hydra app's config loader (its
+    whole search path) when one is initialized, else from the package's ``configs/GROUP/``."""
+    gh = GlobalHydra.instance()
+    if gh.is_initialized():
+        return sorted(gh.config_loader().get_group_options(group))
+    return sorted(p.stem for p in (CONFIG_DIR / group).glob("*.yaml"))
+
+
+def left_out(group: str, name: str) -> bool:
+    """Whether :data:`NOT_IN_EVERY` keeps config ``name`` of ``group`` out of ``every(group)``."""
+    patterns = NOT_IN_EVERY["*"] + NOT_IN_EVERY.get(group, ())
+    return any(fnmatchcase(name, p) for p in patterns)
+
+
+def every(group: str) -> list[str]:
+    """The configs of ``group`` a sweep of "every" one runs, sorted.
+
+    >>> every("integrator")[:2]
+    ['hierarchical', 'ours_hierarchical']
+    """
+    names = [n for n in group_options(str(group)) if not left_out(str(group), n)]
+    if not names:
+        raise CatalogError(f"${{{RESOLVER}:{group}}}: no config to sweep in config group {group!r}")
+    return names
+
+
+def sweep(group: str) -> str:
+    """``every(group)`` as a Hydra choice sweep, ``a,b,c`` (the ``${every:GROUP}`` resolver)."""
+    return ",".join(every(group))
+
+
+def register_resolvers() -> None:
+    """Register ``${every:GROUP}`` (idempotent)."""
+    if not OmegaConf.has_resolver(RESOLVER):
+        OmegaConf.register_new_resolver(RESOLVER, sweep)

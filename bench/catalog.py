@@ -11,11 +11,11 @@ far too large for a sweep of every method) and the seed study's variants of nerf
 (``experiment=seed_table`` runs them beside those two). Experiments that study a chosen subset
 (equal_cost, rvs_grids, seed_table, ...) keep their explicit lists.
 
-The names come from Hydra's config loader when a Hydra app is composing (the same listing as the
-override grammar's ``glob(*)``, so configs on an added search path count), else from the
-package's own ``configs/`` folder; either way sorted, as ``glob`` sorts them. The choice of a
-cell is a plain override (``field=nerf``), so no cell's config, and no config hash, depends on
-how its sweep was written.
+The names come from Hydra's config loader when a Hydra app is composing (the listing the override
+grammar's ``glob(*)`` sweeps, so ``nvs-bench --config-dir DIR`` adds ``DIR/field/*.yaml``), else
+from the package's own ``configs/`` folder; either way sorted, as ``glob`` sorts them. A cell's
+choice is a plain override (``field=nerf``), so no cell's config, and no config hash, depends
+on how its sweep was written.
 """
 
 from __future__ import annotations

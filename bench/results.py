@@ -256,9 +256,19 @@ CODE_PATHS = ("bench", "methods", "scenes", "configs", "pyproject.toml")
 
 def git_info(repo_dir: Path | None = None) -> GitInfo:
     """Commit hash and whether the code (:data:`CODE_PATHS`) had uncommitted changes
-    (``None`` outside git)."""
-    cwd = repo_dir or Path(__file__).resolve().parent.parent
+    (``None`` outside git). Only a checkout whose top level is ``repo_dir`` counts: an installed
+    wheel that happens to sit inside some other repository records no commit, not that one's."""
+    cwd = (repo_dir or Path(__file__).resolve().parent.parent).resolve()
     try:
+        top = subprocess.run(
+            ["git", "rev-parse", "--show-toplevel"],
+            cwd=cwd,
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+        if Path(top).resolve() != cwd:
+            return {"commit": None, "dirty": None}
         commit = subprocess.run(
             ["git", "rev-parse", "HEAD"], cwd=cwd, capture_output=True, text=True, check=True
         ).stdout.strip()

@@ -280,3 +280,22 @@ def test_a_failing_single_cell_exits_1_with_one_error_line_and_a_fixed_rerun_suc
     (rec,) = records(tmp_path)
     assert rec["status"] == "ok"
     assert len(list((Path(rec["_dir"]) / "history").glob("result-*.json"))) == 1
+
+
+def test_git_info_records_a_commit_only_for_a_checkout_of_this_folder(tmp_path):
+    from nvsbench.bench.results import git_info
+
+    subprocess.run(["git", "init", "-q", str(tmp_path)], check=True)
+    env = {**os.environ, "GIT_AUTHOR_NAME": "t", "GIT_AUTHOR_EMAIL": "t@t"}
+    env.update(GIT_COMMITTER_NAME="t", GIT_COMMITTER_EMAIL="t@t")
+    (tmp_path / "f").write_text("x")
+    subprocess.run(["git", "-C", str(tmp_path), "add", "f"], check=True)
+    subprocess.run(["git", "-C", str(tmp_path), "commit", "-qm", "m"], check=True, env=env)
+    head = subprocess.run(
+        ["git", "-C", str(tmp_path), "rev-parse", "HEAD"], capture_output=True, text=True
+    ).stdout.strip()
+    assert git_info(tmp_path)["commit"] == head
+    # a folder inside that repository (an installed package in a venv there) is not a checkout
+    inner = tmp_path / "venv" / "site-packages" / "nvsbench"
+    inner.mkdir(parents=True)
+    assert git_info(inner) == {"commit": None, "dirty": None}

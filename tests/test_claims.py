@@ -7,6 +7,7 @@ import os
 import socket
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import asdict, replace
 
@@ -77,6 +78,53 @@ def test_unreadable_claim_holds_until_the_timeout(tmp_path):
     old = time.time() - 2 * TIMEOUT_S
     os.utime(tmp_path / claims.CLAIM_NAME, (old, old))
     assert claims.acquire(tmp_path, TIMEOUT_S)[0] is not None
+
+
+def test_many_threads_racing_for_one_claim_exactly_one_wins(tmp_path, monkeypatch):
+    """The create is the atomic step: threads released together by a barrier against one claim
+    path, round after round; exactly one wins each round. A check-then-create (exists, then an
+    open without O_EXCL) lets several win: a short pause after each ``os.stat`` (which
+    ``os.path.exists`` and ``Path.exists`` call) and before each ``os.open``, harmless to an
+    atomic create, holds that window open so the race shows every round."""
+    real_open, real_stat = os.open, os.stat
+
+    def slow_open(*args, **kwargs):
+        time.sleep(0.002)
+        return real_open(*args, **kwargs)
+
+    def slow_stat(*args, **kwargs):
+        try:
+            return real_stat(*args, **kwargs)
+        finally:
+            time.sleep(0.002)
+
+    monkeypatch.setattr(os, "open", slow_open)
+    monkeypatch.setattr(os, "stat", slow_stat)
+    switch = sys.getswitchinterval()
+    sys.setswitchinterval(1e-5)  # switch threads often: the race is not left to chance
+    try:
+        n_threads, n_rounds = 8, 10
+        for r in range(n_rounds):
+            folder = tmp_path / f"cell{r}"
+            barrier = threading.Barrier(n_threads)
+            results = [None] * n_threads
+
+            def worker(i, folder=folder, barrier=barrier, results=results):
+                barrier.wait()
+                results[i] = claims.acquire(folder, TIMEOUT_S)
+
+            threads = [threading.Thread(target=worker, args=(i,)) for i in range(n_threads)]
+            for t in threads:
+                t.start()
+            for t in threads:
+                t.join()
+            winners = [ours for ours, _ in results if ours is not None]
+            assert len(winners) == 1, f"round {r}: {len(winners)} of {n_threads} threads won"
+            assert claims.read_claim(folder / claims.CLAIM_NAME) == winners[0]
+            # every loser names the winner, or None while its claim was still being written
+            assert all(holder in (None, winners[0]) for ours, holder in results if ours is None)
+    finally:
+        sys.setswitchinterval(switch)
 
 
 def test_two_processes_on_one_cell_train_it_once(tmp_path, lego_brick_32):

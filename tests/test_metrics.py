@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 import pytest
+from skimage.metrics import structural_similarity
 
 from nvsbench.bench.data import composite_background
 from nvsbench.bench.metrics import (
@@ -95,3 +96,28 @@ def test_shape_errors_and_protocol():
         ssim(np.zeros((16, 16)), np.zeros((16, 16)))
     assert PROTOCOL["name"] == "nvsbench-white-uint8-v1"
     assert lpips_available() is False
+
+
+def test_ssim_is_the_protocols_sigma_1_5_not_the_modules_constant():
+    """The protocol fixes Wang et al.'s window: 11 taps, sigma 1.5. References written with the
+    literal values (not the module's constants) pin it: a window with another sigma (any that
+    keeps skimage's 11 taps) changes SSIM and fails here."""
+    taps = np.arange(11, dtype=np.float64) - 5.0
+    g = np.exp(-(taps**2) / (2 * 1.5**2))
+    textbook = np.outer(g, g) / np.outer(g, g).sum()
+    np.testing.assert_allclose(gaussian_window(), textbook, rtol=0, atol=1e-15)
+    for seed, noise in [(0, 0.05), (4, 0.3)]:
+        pred, gt = _pair(seed, shape=(32, 28, 3), noise=noise)
+        literal = structural_similarity(
+            pred, gt, gaussian_weights=True, sigma=1.5, use_sample_covariance=False,
+            data_range=1.0, channel_axis=-1,
+        )  # fmt: skip
+        assert ssim(pred, gt) == pytest.approx(literal, abs=1e-12)
+        assert ssim_reference(pred, gt) == pytest.approx(literal, abs=1e-10)
+        # sigma 1.4 is measurably different on this pair: the check above can tell
+        other = structural_similarity(
+            pred, gt, gaussian_weights=True, sigma=1.4, use_sample_covariance=False,
+            data_range=1.0, channel_axis=-1,
+        )  # fmt: skip
+        assert abs(other - literal) > 1e-4
+    assert "sigma=1.5" in PROTOCOL["ssim"]

@@ -114,3 +114,16 @@ def test_report_at_time_table_and_paired_section(tmp_path):
     assert "rest on that seed" not in text  # two seeds ran
     assert (out.parent / "r_files" / "toy_curves.png").stat().st_size > 0
     assert report.main([str(results), "-o", str(out), "--at-time", "ten"]) == 2
+
+
+def test_four_pairs_are_too_few_to_call_and_five_give_a_verdict():
+    """The smoke budget's few test views must not produce a verdict: fewer than 5 (view, seed)
+    pairs say so; 5 pairs, every one 1 dB better, are called better."""
+    b = np.array([20.0, 24.0, 18.0, 26.0, 22.0])
+    four, five = V.compare(b[:4] + 1.0, b[:4]), V.compare(b + 1.0, b)
+    assert (four.n, five.n) == (4, 5)
+    assert four.low > 0  # the interval alone would say better ...
+    assert four.verdict == "too few views × seeds (4 < 5)"  # ... but 4 pairs are too few
+    assert five.verdict == V.BETTER
+    assert V.Comparison(-1.0, -1.5, -0.5, 5).verdict == V.WORSE
+    assert V.Comparison(-1.0, -1.5, -0.5, 4).verdict.startswith("too few")

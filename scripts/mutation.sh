@@ -1,0 +1,46 @@
+#!/usr/bin/env bash
+# Mutation testing of the modules every reported number rests on (not run in CI: minutes to
+# tens of minutes). See docs/mutation.md for how to read the output and the known survivors.
+#
+#   scripts/mutation.sh                          # every module below
+#   scripts/mutation.sh bench/verdicts.py        # only the listed module(s)
+#   MAX=40 scripts/mutation.sh                   # at most 40 mutants per module (a fixed sample)
+#   LINES=300-420 scripts/mutation.sh methods/fields/grid_optical_depth.py
+#   LIST=1 scripts/mutation.sh                   # list the mutants, run nothing
+#
+# The module list: one line per module, "FILE :: the pytest arguments that cover it". Edit it
+# when a module moves or splits (point each new file at the tests that exercise it).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+TARGETS=(
+  "bench/metrics.py :: tests/test_metrics.py"
+  "methods/integrators/compositing.py :: tests/test_integrators_functions.py -k 'compositing or midpoint or docstring'"
+  "methods/integrators/estimators.py :: tests/test_integrators_functions.py -k 'estimators or docstring'"
+  "methods/integrators/inversion.py :: tests/test_integrators_functions.py -k 'levels_to_tau or ift or opaque or docstring'"
+  "methods/integrators/opacity_inversion.py :: tests/test_integrators_functions.py tests/test_integrators_empty_intervals.py"
+  "methods/fields/grid_optical_depth.py :: tests/test_grid_optical_depth.py"
+  "bench/verdicts.py :: tests/test_verdicts.py -k 'not report'"
+  "bench/published.py :: tests/test_report.py tests/test_mutation_kills.py"
+  "bench/results.py :: tests/test_report.py tests/test_mutation_kills.py"
+  "bench/claims.py :: tests/test_claims.py -k 'not two_processes'"
+)
+
+PY="${PYTHON:-.venv/bin/python}"
+[ -x "$PY" ] || PY=python
+args=()
+for t in "${TARGETS[@]}"; do
+  file="${t%% ::*}"
+  if [ $# -eq 0 ] || printf '%s\n' "$@" | grep -qxF "$file"; then
+    args+=(--target "$t")
+  fi
+done
+if [ ${#args[@]} -eq 0 ]; then
+  echo "mutation.sh: none of '$*' is in the module list (scripts/mutation.sh TARGETS)" >&2
+  exit 2
+fi
+[ -n "${MAX:-}" ] && args+=(--max "$MAX")
+[ -n "${LINES:-}" ] && args+=(--lines "$LINES")
+[ -n "${LIST:-}" ] && args+=(--list)
+[ -n "${OUT:-}" ] && args+=(--out "$OUT")
+exec "$PY" scripts/mutation.py "${args[@]}"

@@ -105,6 +105,9 @@ class Mutant:
         return f"{self.path} | {self.source_line} | {self.change}"
 
 
+KEY_FIELDS = ("path", "line", "col", "kind", "change", "source_line")
+
+
 def _skipped_nodes(tree: ast.AST) -> set[int]:
     """ids of the nodes under annotations, f-strings, docstrings and raise statements."""
     skip: set[int] = set()
@@ -329,6 +332,11 @@ def main(argv=None) -> int:
     p.add_argument("--max", type=int, default=None, help="at most this many mutants per module")
     p.add_argument("--seed", type=int, default=0, help="seed of the --max sample")
     p.add_argument("--lines", default="", help="only mutants on these lines, e.g. 10-40,90-99")
+    p.add_argument(
+        "--rerun",
+        default="",
+        help="only the mutants that survived in this earlier --out file (after adding tests)",
+    )
     p.add_argument("--list", action="store_true", help="list the mutants, run nothing")
     p.add_argument("--no-fork", action="store_true", help="a new interpreter per test run")
     p.add_argument("--out", default="", help="write every mutant's outcome to this JSON file")
@@ -349,6 +357,11 @@ def main(argv=None) -> int:
         targets.append((file, shlex.split(tests)))
 
     known = load_equivalent()
+    again = None
+    if args.rerun:
+        earlier = json.loads(Path(args.rerun).read_text())
+        again = {Mutant(**{k: d[k] for k in KEY_FIELDS}).key for d in earlier
+                 if d["outcome"] in ("survived", "equivalent")}  # fmt: skip
     all_results, summary = [], []
     with tempfile.TemporaryDirectory(prefix="nvs-mutation-") as tmp:
         copy = Path(tmp)
@@ -372,6 +385,8 @@ def main(argv=None) -> int:
         for file, tests in targets:
             mutants = [m for m in mutants_of(ROOT / file, file) if _in_lines(m, spans)]
             chosen = sample(mutants, args.max, args.seed)
+            if again is not None:
+                chosen = [m for m in chosen if m.key in again]
             capped = f" (a sample of {len(chosen)})" if len(chosen) < len(mutants) else ""
             print(f"== {file}: {len(mutants)} mutants{capped}; tests: {shlex.join(tests)}")
             if args.list:

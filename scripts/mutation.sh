@@ -7,6 +7,8 @@
 #   MAX=40 scripts/mutation.sh                   # at most 40 mutants per module (a fixed sample)
 #   LINES=300-420 scripts/mutation.sh methods/fields/grid_optical_depth.py
 #   LIST=1 scripts/mutation.sh                   # list the mutants, run nothing
+#   OUT=m.json scripts/mutation.sh               # also write every outcome to m.json
+#   RERUN=m.json scripts/mutation.sh             # only the survivors in m.json (after new tests)
 #
 # The module list: one line per module, "FILE :: the pytest arguments that cover it". Edit it
 # when a module moves or splits (point each new file at the tests that exercise it).
@@ -21,8 +23,8 @@ TARGETS=(
   "methods/integrators/opacity_inversion.py :: tests/test_integrators_functions.py tests/test_integrators_empty_intervals.py"
   "methods/fields/grid_optical_depth.py :: tests/test_grid_optical_depth.py"
   "bench/verdicts.py :: tests/test_verdicts.py -k 'not report'"
-  "bench/published.py :: tests/test_report.py tests/test_mutation_kills.py"
-  "bench/results.py :: tests/test_report.py tests/test_mutation_kills.py"
+  "bench/published.py :: tests/test_nerf_synthetic.py -k 'kendall or rank_agreement or paper or published or no_suite'"
+  "bench/results.py :: tests/test_results.py"
   "bench/claims.py :: tests/test_claims.py -k 'not two_processes'"
 )
 
@@ -43,4 +45,5 @@ fi
 [ -n "${LINES:-}" ] && args+=(--lines "$LINES")
 [ -n "${LIST:-}" ] && args+=(--list)
 [ -n "${OUT:-}" ] && args+=(--out "$OUT")
+[ -n "${RERUN:-}" ] && args+=(--rerun "$RERUN")
 exec "$PY" scripts/mutation.py "${args[@]}"

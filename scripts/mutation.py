@@ -30,6 +30,7 @@ import os
 import random
 import shlex
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -302,19 +303,30 @@ def run_tests(
             code = int(pytest.main([*PYTEST_ARGS, *tests]))
         finally:
             os._exit(code)
-    while True:
-        done, status = os.waitpid(pid, os.WNOHANG)
-        if done:
-            ok = os.waitstatus_to_exitcode(status) == 0
-            return ("survived" if ok else "killed"), time.monotonic() - start
-        if time.monotonic() - start > timeout:
-            try:
-                os.killpg(pid, 9)
-            except ProcessLookupError:
-                pass
-            os.waitpid(pid, 0)
-            return "timeout", time.monotonic() - start
-        time.sleep(0.05)
+    try:
+        while True:
+            done, status = os.waitpid(pid, os.WNOHANG)
+            if done:
+                ok = os.waitstatus_to_exitcode(status) == 0
+                return ("survived" if ok else "killed"), time.monotonic() - start
+            if time.monotonic() - start > timeout:
+                _kill(pid)
+                return "timeout", time.monotonic() - start
+            time.sleep(0.05)
+    except BaseException:  # interrupted: take the test run (and what it started) down too
+        _kill(pid)
+        raise
+
+
+def _kill(pid: int) -> None:
+    try:
+        os.killpg(pid, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
+    try:
+        os.waitpid(pid, 0)
+    except ChildProcessError:
+        pass
 
 
 def _in_lines(m: Mutant, spans: list[tuple[int, int]]) -> bool:
@@ -341,6 +353,8 @@ def main(argv=None) -> int:
     p.add_argument("--no-fork", action="store_true", help="a new interpreter per test run")
     p.add_argument("--out", default="", help="write every mutant's outcome to this JSON file")
     args = p.parse_args(argv)
+    # SIGTERM as an exit: the copy is removed and the running test run killed on the way out
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
 
     spans = []
     for part in filter(None, args.lines.split(",")):
@@ -409,6 +423,11 @@ def main(argv=None) -> int:
                     m.outcome, m.seconds = run_tests(copy, env, tests, timeout, fork)
                     if m.outcome == "survived" and m.key in known:
                         m.outcome = "equivalent"
+                    d = asdict(m)
+                    d.pop("mutated")
+                    all_results.append(d)
+                    if args.out:  # after every mutant: an interrupted run keeps what it did
+                        Path(args.out).write_text(json.dumps(all_results, indent=1))
                     if m.outcome in ("survived", "equivalent"):
                         note = f"  # {known[m.key]}" if m.outcome == "equivalent" else ""
                         print(f"  [{i}/{len(chosen)}] {m.outcome.upper()} "
@@ -420,10 +439,6 @@ def main(argv=None) -> int:
             n_equiv = sum(m.outcome == "equivalent" for m in chosen)
             n_surv = sum(m.outcome == "survived" for m in chosen)
             summary.append((file, len(chosen), n_killed, n_equiv, n_surv, time.monotonic() - t0))
-            for m in chosen:
-                d = asdict(m)
-                d.pop("mutated")
-                all_results.append(d)
 
     if not args.list:
         print("\nmodule                                        mutants  killed  equiv  survived"
@@ -434,8 +449,6 @@ def main(argv=None) -> int:
                 continue
             rate = 100.0 * k / (n - e) if n > e else 100.0
             print(f"{file:45} {n:7} {k:7} {e:6} {s:9}  {rate:6.1f} %{'':22} {secs:5.0f} s")
-        if args.out:
-            Path(args.out).write_text(json.dumps(all_results, indent=1))
     return 0
 
 

@@ -17,9 +17,9 @@ cd "$(dirname "$0")/.."
 
 TARGETS=(
   "bench/metrics.py :: tests/test_metrics.py"
-  "methods/integrators/compositing.py :: tests/test_integrators_functions.py -k 'compositing or midpoint or docstring'"
-  "methods/integrators/estimators.py :: tests/test_integrators_functions.py -k 'estimators or docstring'"
-  "methods/integrators/inversion.py :: tests/test_integrators_functions.py -k 'levels_to_tau or ift or opaque or docstring'"
+  "methods/integrators/compositing.py :: tests/test_integrators_analytic.py tests/test_integrators_functions.py -k 'analytic or compositing or midpoint or docstring or accumulate or stratified_bins'"
+  "methods/integrators/estimators.py :: tests/test_integrators_analytic.py tests/test_integrators_functions.py -k 'analytic or estimators or docstring or fractions'"
+  "methods/integrators/inversion.py :: tests/test_integrators_analytic.py tests/test_integrators_functions.py -k 'analytic or levels_to_tau or ift or opaque or docstring or regularised'"
   "methods/integrators/opacity_inversion.py :: tests/test_integrators_functions.py tests/test_integrators_empty_intervals.py"
   "methods/fields/grid_optical_depth.py :: tests/test_grid_optical_depth.py"
   "bench/verdicts.py :: tests/test_verdicts.py -k 'not report'"

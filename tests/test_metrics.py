@@ -121,3 +121,13 @@ def test_ssim_is_the_protocols_sigma_1_5_not_the_modules_constant():
         )  # fmt: skip
         assert abs(other - literal) > 1e-4
     assert "sigma=1.5" in PROTOCOL["ssim"]
+
+
+def test_ssim_accepts_exactly_one_window_and_refuses_less():
+    """An 11×11 image is one window (SSIM is that window's value); 10 px is too small."""
+    pred, gt = _pair(5, shape=(11, 11, 3), noise=0.2)
+    assert ssim(pred, gt) == pytest.approx(ssim_reference(pred, gt), abs=1e-10)
+    with pytest.raises(ValueError, match="at least 11px"):
+        ssim(pred[:10], gt[:10])
+    with pytest.raises(ValueError, match="at least 11px"):
+        ssim(pred[:, :10], gt[:, :10])

@@ -154,3 +154,58 @@ def test_two_processes_on_one_cell_train_it_once(tmp_path, lego_brick_32):
     assert len(recs) == 1 and not problems and recs[0]["status"] == "ok"
     assert not list((tmp_path / "results").rglob("history"))  # nothing was clobbered
     assert not list((tmp_path / "results").rglob(claims.CLAIM_NAME))  # released
+
+
+def test_a_fresh_claim_made_during_a_take_over_is_put_back(tmp_path, monkeypatch):
+    """Two workers judge the same claim stale; the first takes it over, then the second moves
+    the first's fresh claim aside: it must see that what it moved is not the stale claim, put
+    it back and leave the cell to its owner."""
+    stale = replace(claims.new_claim(), pid=dead_pid())
+    write_claim(tmp_path, stale)
+    fresh = replace(claims.new_claim(), token="the-first-taker")
+    real_rename = os.rename
+
+    def rename_after_another_take_over(src, dst):
+        write_claim(tmp_path, fresh)  # the other worker's take-over completes just before ours
+        monkeypatch.setattr(claims.os, "rename", real_rename)
+        return real_rename(src, dst)
+
+    monkeypatch.setattr(claims.os, "rename", rename_after_another_take_over)
+    assert claims.acquire(tmp_path, TIMEOUT_S) == (None, fresh)
+    assert claims.read_claim(tmp_path / claims.CLAIM_NAME) == fresh
+    assert os.listdir(tmp_path) == [claims.CLAIM_NAME]  # nothing left aside
+
+
+def test_a_claim_released_between_create_and_stat_is_taken(tmp_path, monkeypatch):
+    """The holder releases just after our create failed: we try once more and win."""
+    holder, _ = claims.acquire(tmp_path, TIMEOUT_S)
+    real_create = claims._create
+    calls = []
+
+    def create_then_release(path, claim):
+        calls.append(claim)
+        won = real_create(path, claim)
+        if len(calls) == 1:
+            claims.release(tmp_path, holder)
+        return won
+
+    monkeypatch.setattr(claims, "_create", create_then_release)
+    ours, held = claims.acquire(tmp_path, TIMEOUT_S)
+    assert ours is not None and ours != holder and held is None and len(calls) == 2
+    assert claims.read_claim(tmp_path / claims.CLAIM_NAME) == ours
+
+
+def test_claim_files_hold_what_they_say(tmp_path):
+    ours, _ = claims.acquire(tmp_path, TIMEOUT_S)
+    on_disk = json.loads((tmp_path / claims.CLAIM_NAME).read_text())
+    assert on_disk == asdict(ours) and len(ours.token) == 32
+    assert abs(ours.started_at - time.time()) < 60
+    when = time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(ours.started_at))
+    assert ours.describe() == f"{socket.gethostname()} pid {os.getpid()} since {when}"
+    assert claims.pid_alive(os.getpid()) and not claims.pid_alive(dead_pid())
+    assert claims.read_claim(tmp_path / "missing.json") is None
+    (tmp_path / "bad.json").write_text('{"host": "h"}')  # a key short
+    assert claims.read_claim(tmp_path / "bad.json") is None
+    # a live claim of this host holds: no reason to take it over
+    assert claims.stale_reason(ours, time.time(), TIMEOUT_S) is None
+    assert claims.stale_reason(None, time.time() - 10, 5.0).startswith("older than")

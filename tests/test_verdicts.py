@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+from scipy import stats
 from test_report import make_record
 
 from nvsbench.bench import report
@@ -127,3 +128,53 @@ def test_four_pairs_are_too_few_to_call_and_five_give_a_verdict():
     assert five.verdict == V.BETTER
     assert V.Comparison(-1.0, -1.5, -0.5, 5).verdict == V.WORSE
     assert V.Comparison(-1.0, -1.5, -0.5, 4).verdict.startswith("too few")
+
+
+def test_mean_pm_std_is_the_mean_and_the_sample_std():
+    assert V.mean_pm_std([20.0]) == "20.00"
+    assert V.mean_pm_std([1.0, 2.0, 3.0]) == "2.00 ± 1.00"  # sample std of 1, 2, 3 is 1
+    assert V.mean_pm_std([18.5], fmt=".1f") == "18.5"
+
+
+def test_two_pairs_resample_to_their_range():
+    """With two pairs a resample's mean is the smaller, the mid or the larger difference (with
+    chances 1/4, 1/2, 1/4): the 95 % interval is the two differences' range, not one value."""
+    c = V.compare([1.0, 2.0], [0.0, 0.0])
+    assert (c.mean, c.low, c.high, c.n) == (1.5, 1.0, 2.0, 2)
+    one = V.compare([3.0], [1.0])
+    assert (one.mean, one.low, one.high) == (2.0, 2.0, 2.0)
+
+
+def test_the_interval_is_scipys_bca_at_the_documented_settings():
+    """A skewed sample (one view far better), where BCa and percentile intervals differ: the
+    interval is BCa with 4999 resamples and seed 0, as the docstring and the report say."""
+    d = np.array([0.0] * 9 + [5.0])
+    ref = stats.bootstrap(
+        (d, np.zeros(10)),
+        lambda x, y, axis=-1: np.mean(x - y, axis=axis),
+        paired=True,
+        vectorized=True,
+        confidence_level=0.95,
+        n_resamples=4999,
+        method="BCa",
+        random_state=np.random.default_rng(0),
+    ).confidence_interval
+    c = V.compare(d, np.zeros(10))
+    assert (c.low, c.high) == (ref.low, ref.high)
+    pct = stats.bootstrap(
+        (d, np.zeros(10)),
+        lambda x, y, axis=-1: np.mean(x - y, axis=axis),
+        paired=True,
+        vectorized=True,
+        n_resamples=4999,
+        method="percentile",
+        random_state=np.random.default_rng(0),
+    ).confidence_interval
+    assert abs(pct.high - ref.high) > 0.1  # the two methods are told apart here
+
+
+def test_paired_samples_keep_only_the_shared_keys_in_order():
+    a = {(0, 2): 20.0, (0, 0): 21.0, (1, 0): 22.0}
+    b = {(0, 0): 19.0, (0, 2): 18.0, (2, 0): 30.0}
+    x, y = V.paired_samples(a, b)
+    assert x.tolist() == [21.0, 20.0] and y.tolist() == [19.0, 18.0]  # keys (0, 0), (0, 2)

@@ -117,3 +117,26 @@ def test_mean_tau_line_counts_scenes_and_says_when_none_ranks():
     assert line == "ours n/a (no scene with 2 fields both rank); quadrature 0.50 (2 scenes)"
     one = pd.DataFrame({"integrator": ["q"], "tau": [0.25]})
     assert published.mean_tau_line(one) == "q 0.25 (1 scene)"
+
+
+def test_published_section_has_a_table_per_scene_tau_and_the_sources(papers_dir):
+    df = pd.DataFrame(
+        [
+            ("lego", "quadrature", "nerf", 25.0, 0.9, "ok"),
+            ("lego", "quadrature", "dvgo", 26.0, 0.9, "ok"),
+            ("ship", "quadrature", "nerf", 20.0, 0.8, "ok"),
+            ("ship", "quadrature", "dvgo", 19.0, 0.8, "ok"),
+            ("ship", "quadrature", "ngp", 40.0, 0.99, "failed"),
+        ],
+        columns=["scene", "integrator", "field", "psnr", "ssim", "status"],
+    )
+    lines = published.published_section(df, [], papers_dir)
+    assert lines[0] == "## Ours beside the papers, per scene (NeRF-synthetic)"
+    assert [x for x in lines if x.startswith("### `")] == ["### `lego`", "### `ship`"]
+    text = "\n".join(lines)
+    assert "ngp" not in text  # its only cell failed
+    # lego: dvgo > nerf here and there (τ 1); ship: nerf > dvgo here, dvgo > nerf there (τ -1)
+    assert "Mean τ over scenes: quadrature 0.00 (2 scenes)" in lines
+    assert "| ship    | quadrature   |        2 | -1.00 | nerf > dvgo     |" in text
+    assert "- `nerf`: A. Author, nerf; Table 1. 1 h. the paper's Table 1." in lines
+    assert lines[-1] == ""

@@ -209,3 +209,21 @@ def test_claim_files_hold_what_they_say(tmp_path):
     # a live claim of this host holds: no reason to take it over
     assert claims.stale_reason(ours, time.time(), TIMEOUT_S) is None
     assert claims.stale_reason(None, time.time() - 10, 5.0).startswith("older than")
+
+
+def test_a_process_of_another_user_counts_as_alive(monkeypatch):
+    def kill(pid, sig):
+        raise PermissionError(1, "Operation not permitted")
+
+    monkeypatch.setattr(claims.os, "kill", kill)
+    assert claims.pid_alive(12345) is True
+
+
+def test_claim_files_are_readable_by_every_worker(tmp_path):
+    """Mode 0644 (less the umask): workers of other users on a shared results folder can read
+    who holds a cell."""
+    claims.acquire(tmp_path, TIMEOUT_S)
+    umask = os.umask(0)
+    os.umask(umask)
+    mode = (tmp_path / claims.CLAIM_NAME).stat().st_mode & 0o777
+    assert mode == 0o644 & ~umask

@@ -402,6 +402,8 @@ def main(argv=None) -> int:
             if again is not None:
                 chosen = [m for m in chosen if m.key in again]
             capped = f" (a sample of {len(chosen)})" if len(chosen) < len(mutants) else ""
+            if again is not None:
+                capped = f" ({len(chosen)} that survived in {Path(args.rerun).name})"
             print(f"== {file}: {len(mutants)} mutants{capped}; tests: {shlex.join(tests)}")
             if args.list:
                 for m in chosen:

@@ -122,3 +122,18 @@ def test_files_digest_is_order_free_and_none_without_files():
     text = '[["a.png","11"],["b.png","22"]]'
     assert R.files_digest({"files": files}) == hashlib.sha256(text.encode()).hexdigest()
     assert R.files_digest(None) is None and R.files_digest({"files": {}}) is None
+
+
+def test_a_second_archive_goes_beside_the_first(tmp_path, monkeypatch):
+    path = tmp_path / "cell" / R.RECORD_NAME
+    stamps = iter(["20260101T000000", "20260101T000001"])
+    monkeypatch.setattr(R.time, "strftime", lambda fmt: next(stamps))
+    for seed in (1, 2):
+        R.write_json_atomic(path, record(seed=seed))
+        R.archive_record(path)
+    kept = sorted((path.parent / "history").iterdir())
+    assert [R.read_record(p)["seed"] for p in kept] == [1, 2]
+
+
+def test_git_info_outside_a_repository_is_unknown(tmp_path):
+    assert R.git_info(tmp_path) == {"commit": None, "dirty": None}

@@ -5,6 +5,8 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import subprocess
+import sys
 
 import pytest
 
@@ -137,3 +139,38 @@ def test_a_second_archive_goes_beside_the_first(tmp_path, monkeypatch):
 
 def test_git_info_outside_a_repository_is_unknown(tmp_path):
     assert R.git_info(tmp_path) == {"commit": None, "dirty": None}
+
+
+def _git(cwd, *args):
+    subprocess.run(
+        ["git", "-c", "user.name=t", "-c", "user.email=t@t", *args],
+        cwd=cwd, check=True, capture_output=True,
+    )  # fmt: skip
+
+
+def test_git_info_names_the_commit_and_only_code_changes_make_it_dirty(tmp_path):
+    _git(tmp_path, "init", "-q")
+    assert R.git_info(tmp_path) == {"commit": None, "dirty": None}  # no commit yet
+    (tmp_path / "bench").mkdir()
+    (tmp_path / "bench" / "x.py").write_text("a = 1\n")
+    (tmp_path / "notes.md").write_text("notes\n")
+    _git(tmp_path, "add", "-A")
+    _git(tmp_path, "commit", "-qm", "first")
+    head = subprocess.run(
+        ["git", "rev-parse", "HEAD"], cwd=tmp_path, capture_output=True, text=True
+    ).stdout.strip()
+    assert R.git_info(tmp_path) == {"commit": head, "dirty": False}
+    (tmp_path / "notes.md").write_text("changed\n")  # not code
+    (tmp_path / "bench" / "new.py").write_text("")  # untracked
+    assert R.git_info(tmp_path)["dirty"] is False
+    (tmp_path / "bench" / "x.py").write_text("a = 2\n")
+    assert R.git_info(tmp_path) == {"commit": head, "dirty": True}
+
+
+def test_package_versions_are_the_installed_ones():
+    import numpy
+
+    v = R.package_versions()
+    assert v["numpy"] == numpy.__version__
+    assert v["python"] == sys.version.split()[0]
+    assert set(v) == {"python", *R.PACKAGES}

@@ -606,8 +606,18 @@ def run_from_bench(cfg: DictConfig) -> pd.DataFrame:
 
 
 @hydra.main(version_base="1.3", config_path=CONFIG_PATH, config_name="oned")
-def main(cfg: DictConfig) -> None:
+def hydra_main(cfg: DictConfig) -> None:
     run_and_write(cfg)
+
+
+def main() -> None:
+    """``nvs-oned``: a misused command line or config is refused in one line (exit 2) before
+    the study runs (``nvsbench.bench.entry``)."""
+    from nvsbench.bench.config_schema import check_oned
+    from nvsbench.bench.entry import hydra_preflight
+
+    hydra_preflight("nvs-oned", "oned", check_oned)
+    hydra_main()
 
 
 __all__ = [

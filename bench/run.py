@@ -28,7 +28,9 @@ from omegaconf import DictConfig, OmegaConf
 
 from nvsbench.bench import claims, sweep
 from nvsbench.bench import results as R
+from nvsbench.bench.config_schema import ConfigError, check_bench
 from nvsbench.bench.data import RayBatch, rays_from_images
+from nvsbench.bench.entry import hydra_preflight
 from nvsbench.bench.evaluate import checkpoint_steps, curve_pixels, evaluate_views, pixel_psnr
 from nvsbench.bench.sweep import FAILED, SKIPPED, Outcome, first_line
 from nvsbench.bench.train import TrainingDiverged, train_field
@@ -517,7 +519,11 @@ def run(cfg: DictConfig):
     task = cfg.get("task", "cell")
     if task == "cell":
         try:
+            check_bench(cfg)  # a sweep's cell wrong only in combination: before its dataset
             outcome = run_cell(cfg)
+        except ConfigError as e:
+            outcome = Outcome(cell_label(cfg), FAILED, error=f"config error: {e}")
+            print(f"[nvs-bench] FAILED {outcome.cell}: {outcome.error}", file=sys.stderr)
         except Exception as e:  # the cell never got a folder (bad config): nothing to record
             outcome = Outcome(cell_label(cfg), FAILED, error=first_line(f"{type(e).__name__}: {e}"))
             print(f"[nvs-bench] FAILED {outcome.cell}: {outcome.error}", file=sys.stderr)
@@ -550,7 +556,10 @@ def hydra_main(cfg: DictConfig):
 
 
 def main() -> None:
-    """``nvs-bench``: exits 1 when the cell, or any cell of the sweep, failed."""
+    """``nvs-bench``: exits 2 with one line when the command line or its config is misused
+    (before any cell runs; ``nvsbench.bench.entry``), 1 when the cell, or any cell of the sweep,
+    failed."""
+    hydra_preflight("nvs-bench", "bench", check_bench)
     hydra_main()
     sys.exit(sweep.exit_status())
 

@@ -36,8 +36,18 @@ def run(cfg: DictConfig) -> dict:
 
 
 @hydra.main(version_base="1.3", config_path=CONFIG_PATH, config_name="scene_cli")
-def main(cfg: DictConfig) -> None:
+def hydra_main(cfg: DictConfig) -> None:
     run(cfg)
+
+
+def main() -> None:
+    """``nvs-scene``: a misused command line or config is refused in one line (exit 2) before
+    anything is rendered (``nvsbench.bench.entry``)."""
+    from nvsbench.bench.config_schema import check_scene_cli
+    from nvsbench.bench.entry import hydra_preflight
+
+    hydra_preflight("nvs-scene", "scene_cli", check_scene_cli)
+    hydra_main()
 
 
 if __name__ == "__main__":

@@ -635,7 +635,7 @@ CURVE = {
 }
 
 
-def _resolved(cfg: DictConfig) -> DictConfig:
+def resolved(cfg: DictConfig) -> DictConfig:
     """The job's config (no ``hydra`` node) with every interpolation resolved: an interpolation
     that fails is a :class:`ConfigError` naming its key."""
     from omegaconf.errors import OmegaConfBaseException
@@ -672,7 +672,7 @@ def cfg_without_hydra(cfg: DictConfig) -> DictConfig:
 def check_bench(cfg: DictConfig, *, here: bool = True) -> None:
     """A composed ``nvs-bench`` config (one cell). ``here``: the cell runs on this machine, so a
     CUDA device must be available here."""
-    c = _resolved(cfg)
+    c = resolved(cfg)
     v = check_keys(c, BENCH)
     check_device(v["device"], here=here)
     check_keys(v["eval"], EVAL, "eval")
@@ -680,17 +680,22 @@ def check_bench(cfg: DictConfig, *, here: bool = True) -> None:
     if v["task"] == "oned":
         writable_dir("oned_out", v.get("oned_out", "reports"))
         return
-    check_scene(v["scene"])
-    check_field(v["field"])
-    check_integrator(v["integrator"])
-    check_budget(v["budget"])
+    check_cell_groups(v)
     writable_dir("results_dir", v["results_dir"])
     writable_dir("cache_dir", v["cache_dir"])
 
 
+def check_cell_groups(cfg) -> None:
+    """A cell's scene, field, integrator and budget (a resolved config or a plain dict)."""
+    check_scene(cfg["scene"])
+    check_field(cfg["field"])
+    check_integrator(cfg["integrator"])
+    check_budget(cfg["budget"])
+
+
 def check_scene_cli(cfg: DictConfig, *, here: bool = True) -> None:
     """A composed ``nvs-scene`` config."""
-    c = _resolved(cfg)
+    c = resolved(cfg)
     v = check_keys(
         c,
         {
@@ -699,14 +704,14 @@ def check_scene_cli(cfg: DictConfig, *, here: bool = True) -> None:
             "overwrite": boolean(),
         },
     )
-    check_scene(v["scene"])
-    if v["scene"]["kind"] != "generated":
+    if v["scene"].get("kind") == "blender":
         raise ConfigError(
             "scene.kind",
             v["scene"]["kind"],
             "nvs-scene renders generated scenes; choose scene="
             + "|".join(n for n in options("scene") if n != "blender"),
         )
+    check_scene(v["scene"])
     out = writable_dir("out", v["out"])
     if out.is_dir() and any(out.iterdir()) and not v["overwrite"]:
         raise ConfigError(
@@ -747,7 +752,7 @@ ONED = {
 
 def check_oned(cfg: DictConfig, *, here: bool = True) -> None:
     """A composed ``nvs-oned`` config (the 1D study)."""
-    c = _resolved(cfg)
+    c = resolved(cfg)
     v = check_keys(c, ONED)
     for i, name in enumerate(v["scenes"]):
         check_volume1d_name(name, f"scenes[{i}]")

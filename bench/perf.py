@@ -10,7 +10,7 @@ table and writes ``perf.csv`` and ``perf.md`` (a section the reports include).
 
 from __future__ import annotations
 
-import argparse
+import sys
 import time
 from pathlib import Path
 
@@ -343,7 +343,11 @@ def state_note(warmup_steps: int, warmup_budget: str | None) -> str:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="nvs-perf", description=__doc__.splitlines()[0])
+    """``nvs-perf``: 0, or 2 with one line for a misused argument (before any dataset or field
+    is built)."""
+    from nvsbench.bench.entry import ArgParser
+
+    ap = ArgParser(prog="nvs-perf", description=__doc__.splitlines()[0])
     ap.add_argument("--fields", default=ALL_FIELDS)
     ap.add_argument("--integrators", default=ALL_INTEGRATORS)
     ap.add_argument("--scene", default="lego_truck")
@@ -392,8 +396,8 @@ def main(argv=None) -> int:
         "--set integrator.impl.n_density=32 (repeatable)",
     )
     a = ap.parse_args(argv)
-    if a.steps < 1 or a.repeats < 1 or a.warmup_steps < 0:
-        ap.error("--steps and --repeats must be >= 1 and --warmup-steps >= 0")
+    if not _arguments_ok(a):
+        return 2
     device = resolve_device(a.device)
     if a.threads:
         torch.set_num_threads(a.threads)
@@ -492,6 +496,56 @@ def main(argv=None) -> int:
     print(table)
     print(f"[nvs-perf] wrote {a.out / 'perf.csv'} and {a.out / 'perf.md'}")
     return 0
+
+
+def _arguments_ok(a) -> bool:
+    """``nvs-perf``'s arguments checked (the configs of every field and integrator asked for,
+    with ``--set``, by the schema); False after a one-line error."""
+    from hydra import compose, initialize_config_dir
+
+    from nvsbench.bench import config_schema as S
+    from nvsbench.bench.entry import hydra_message, refuse
+
+    fields, integrators = a.fields.split(","), a.integrators.split(",")
+    overrides: list[str] = []
+    try:
+        S.integer(1).check("--steps", a.steps)
+        S.integer(1).check("--repeats", a.repeats)
+        S.integer(0).check("--warmup-steps", a.warmup_steps)
+        S.integer(1, null=True).check("--threads", a.threads)
+        S.check_device(a.device, "--device")
+        for key, names, group in (
+            ("--fields", fields, "field"),
+            ("--integrators", integrators, "integrator"),
+            ("--scene", [a.scene], "scene"),
+        ):
+            for name in names:
+                S.choice(*S.options(group), note=f"configs/{group}/").check(key, name)
+        S.choice(*integrators, note="one of --integrators").check("--baseline", a.baseline)
+        S.writable_dir("--cache-dir", a.cache_dir)
+        S.writable_dir("--out", a.out)
+        # Each field with the first integrator, and the first field with each integrator.
+        pairs = [(f, integrators[0]) for f in fields] + [(fields[0], i) for i in integrators[1:]]
+        with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+            for f, i in pairs:
+                overrides = [f"scene={a.scene}", f"field={f}", f"integrator={i}", *a.set]
+                cfg = compose("bench", overrides=overrides)
+                S.check_cell_groups(S.resolved(cfg))
+                steps = cfg.field.get("steps") or {}
+                if a.warmup_budget and a.warmup_budget not in steps:
+                    raise S.ConfigError(
+                        "--warmup-budget",
+                        a.warmup_budget,
+                        f"field {f} has no steps.{a.warmup_budget}; choose one of "
+                        + ", ".join(steps),
+                    )
+    except S.ConfigError as e:
+        refuse("nvs-perf", e)
+        return False
+    except Exception as e:  # Hydra's errors for a --set override, in one line
+        print(f"nvs-perf: {hydra_message(e, overrides, 'bench')}", file=sys.stderr)
+        return False
+    return True
 
 
 if __name__ == "__main__":

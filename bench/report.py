@@ -10,7 +10,6 @@ cell failed, a record is invalid, or fewer cells than ``--expect-cells`` are pre
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 from pathlib import Path
@@ -744,7 +743,12 @@ class ReportCallback:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="nvs-report", description=__doc__.splitlines()[0])
+    """``nvs-report``: 0, 1 (``--strict`` and a failed, invalid or missing cell) or 2 (a misused
+    argument, refused in one line before anything is read or written)."""
+    from nvsbench.bench import config_schema as S
+    from nvsbench.bench.entry import ArgParser, refuse
+
+    ap = ArgParser(prog="nvs-report", description=__doc__.splitlines()[0])
     ap.add_argument(
         "results_dir", type=Path, help="folder with result records (searched recursively)"
     )
@@ -776,15 +780,23 @@ def main(argv=None) -> int:
         help="comma-separated training seconds, e.g. 10,30,100: a 'PSNR at T s' table per scene",
     )
     a = ap.parse_args(argv)
-    try:
-        at_times = [float(t) for t in a.at_time.split(",")] if a.at_time else None
-    except ValueError:
-        print(f"nvs-report: --at-time {a.at_time!r}: give seconds like 10,30,100", file=sys.stderr)
-        return 2
-    if not a.results_dir.is_dir():
-        print(f"nvs-report: {a.results_dir} is not a folder of results", file=sys.stderr)
-        return 2
     out = a.out or Path("reports") / f"{a.results_dir.resolve().name}.md"
+    try:
+        try:
+            at_times = [float(t) for t in a.at_time.split(",")] if a.at_time else None
+        except ValueError:
+            at_times = []
+        if at_times is not None and not (at_times and all(t > 0 for t in at_times)):
+            raise S.ConfigError("--at-time", a.at_time, "give positive seconds like 10,30,100")
+        if not a.results_dir.is_dir():
+            raise S.ConfigError("results_dir", a.results_dir, "not a folder of results")
+        S.integer(0, null=True).check("--expect-cells", a.expect_cells)
+        for sec in a.section:
+            if not sec.is_file():
+                raise S.ConfigError("--section", sec, "no such file (a markdown section)")
+        S.writable_file("--out", out)
+    except S.ConfigError as e:
+        return refuse("nvs-report", e)
     path, df, problems = write_report(a.results_dir, out, a.title, a.section, at_times)
     n_failed = int((df.status != STATUS_OK).sum()) if not df.empty else 0
     print(f"[nvs-report] {len(df)} cells, {n_failed} failed -> report: {path}")

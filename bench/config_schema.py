@@ -402,6 +402,41 @@ def _type_rule(param: inspect.Parameter) -> Rule | None:
     return Rule(words, test)
 
 
+@functools.cache
+def constructor_parameters(cls) -> tuple[dict[str, inspect.Parameter], bool, tuple[str, ...]]:
+    """The keyword parameters ``cls(...)`` takes, whether it takes any other keyword, and the
+    parameters it needs (no default). A ``**kwargs`` of an ``__init__`` is taken to go to the
+    base class's ``__init__`` (``super().__init__(..., **kwargs)``), whose parameters are added
+    (as optional: the subclass may pass them itself)."""
+    kinds = (inspect.Parameter.VAR_POSITIONAL, inspect.Parameter.VAR_KEYWORD)
+    if not inspect.isclass(cls):
+        sig = inspect.signature(cls)
+        params = {n: p for n, p in sig.parameters.items() if p.kind not in kinds}
+        needed = tuple(n for n, p in params.items() if p.default is p.empty)
+        return params, any(p.kind is p.VAR_KEYWORD for p in sig.parameters.values()), needed
+    own = inspect.signature(cls).parameters
+    needed = tuple(n for n, p in own.items() if p.kind not in kinds and p.default is p.empty)
+    params: dict[str, inspect.Parameter] = {}
+    for klass in inspect.getmro(cls):
+        if klass is object:
+            break
+        init = klass.__dict__.get("__init__")
+        if init is None:
+            continue
+        sig = inspect.signature(init)
+        var_kw = False
+        for i, (n, p) in enumerate(sig.parameters.items()):
+            if i == 0 or p.kind is p.VAR_POSITIONAL:
+                continue  # self
+            if p.kind is p.VAR_KEYWORD:
+                var_kw = True
+            else:
+                params.setdefault(n, p)
+        if not var_kw:
+            return params, False, needed
+    return params, True, needed
+
+
 def check_target(node, prefix: str, *, injected: Iterable[str] = INJECTED) -> None:
     """A ``_target_`` node: the target importable, every key a parameter of it (the allowed ones
     listed otherwise), every parameter without a default given, values of the right type."""
@@ -410,18 +445,13 @@ def check_target(node, prefix: str, *, injected: Iterable[str] = INJECTED) -> No
     if not isinstance(target, str) or not target:
         raise ConfigError(f"{prefix}._target_", target, "required: the class to instantiate")
     try:
-        cls = _locate(target)
-        sig = inspect.signature(cls)
+        params, var_kw, needed = constructor_parameters(_locate(target))
     except (ImportError, AttributeError, ValueError, TypeError) as e:
         raise ConfigError(
             f"{prefix}._target_",
             target,
             f"cannot be imported ({type(e).__name__}); give module.Class",
         ) from None
-    params = {
-        n: p for n, p in sig.parameters.items() if p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)
-    }
-    var_kw = any(p.kind is p.VAR_KEYWORD for p in sig.parameters.values())
     name = target.rpartition(".")[2]
     allowed = [n for n in params if n not in injected]
     for key, value in values.items():
@@ -442,8 +472,8 @@ def check_target(node, prefix: str, *, injected: Iterable[str] = INJECTED) -> No
             rule.check(full, value)
         if key in IMPL_RANGES:
             IMPL_RANGES[key].check(full, value)
-    for key, p in params.items():
-        if key in injected or p.default is not p.empty or key in values:
+    for key in needed:
+        if key in injected or key in values:
             continue
         raise ConfigError(f"{prefix}.{key}", MISSING_VALUE, f"required by {name}: set it")
 
@@ -505,9 +535,8 @@ def check_scene(node, prefix: str = "scene") -> None:
             "required for scene kind blender: scene.path=DIR, the folder holding "
             "transforms_train.json",
         )
-    folder = Path(os.path.expanduser(str(path)))
-    if not folder.is_dir():
-        raise ConfigError(f"{prefix}.path", path, "no such folder; give a Blender-format dataset")
+    # Whether the folder holds a dataset is the loader's to say, when the cell runs: a failed
+    # cell with a record, which a rerun replaces once the data is there.
 
 
 FIELD = {

@@ -712,6 +712,32 @@ def check_bench(cfg: DictConfig, *, here: bool = True) -> None:
     check_cell_groups(v)
     writable_dir("results_dir", v["results_dir"])
     writable_dir("cache_dir", v["cache_dir"])
+    check_hydra_outputs(cfg)
+
+
+def check_hydra_outputs(cfg: DictConfig) -> None:
+    """Where Hydra and the sweep's callbacks write (``hydra.run.dir``, ``hydra.sweep.dir``, a
+    callback's ``out_dir``: the report), when ``cfg`` carries its ``hydra`` node (composed on
+    the command line; a job's config has none)."""
+    from omegaconf.errors import OmegaConfBaseException
+
+    if "hydra" not in cfg:
+        return
+    keys = ["hydra.run.dir", "hydra.sweep.dir"]
+    callbacks = OmegaConf.select(cfg, "hydra.callbacks") or {}
+    keys += [f"hydra.callbacks.{n}.out_dir" for n, cb in callbacks.items() if "out_dir" in cb]
+    for key in keys:
+        try:
+            value = OmegaConf.select(cfg, key)
+        except OmegaConfBaseException as e:
+            parent, _, leaf = key.rpartition(".")
+            raw = OmegaConf.to_container(OmegaConf.select(cfg, parent), resolve=False).get(leaf)
+            reason = first_line(getattr(e, "msg", None) or e)
+            raise ConfigError(
+                key, raw, f"interpolation fails ({reason}); fix the ${{...}}"
+            ) from None
+        if value is not None:
+            writable_dir(key, value)
 
 
 def check_cell_groups(cfg) -> None:

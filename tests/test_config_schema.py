@@ -245,6 +245,9 @@ def preflight_error(capsys, argv, prog="nvs-bench", name="bench", check=S.check_
         (["-m", "integrator.n_color=16,0"], "integrator.n_color=0: must be an integer >= 1"),
         (["-m", "field=nerf,ours_grid", "seed=-2"], "seed=-2"),
         (["--nope"], "unrecognized arguments: --nope"),
+        (["hydra.run.dir=${nope}"], "hydra.run.dir=${nope}: interpolation fails"),
+        (["experiment=smoke", "results_dir=${nope}"], "results_dir=${nope}: interpolation fails"),
+        (["-m", "experiment=quick", "hydra.callbacks.report.out_dir=/dev/null/r"], "out_dir="),
     ],
 )
 def test_preflight_refuses_in_one_line(capsys, tmp_path, monkeypatch, argv, expected):

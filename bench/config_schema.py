@@ -194,10 +194,6 @@ def mapping(*, required=True, null=False, note="") -> Rule:
     )
 
 
-def any_value(*, required=False) -> Rule:
-    return Rule("any value", lambda v: True, required)
-
-
 def device_rule(note="") -> Rule:
     return Rule(
         _note("choose auto, cpu, cuda or cuda:N", note),
@@ -374,32 +370,43 @@ IMPL_RANGES: dict[str, Rule] = {
 }
 
 
+TYPE_RULES: dict[str, tuple[str, Callable[[Any], bool]]] = {
+    "bool": ("true or false", lambda v: isinstance(v, bool)),
+    "int": ("an integer", _is_int),
+    "float": ("a number", _is_num),
+    "str": ("a string", lambda v: isinstance(v, str)),
+    "Sequence": ("a list", _is_list),
+    "list": ("a list", _is_list),
+    "tuple": ("a list", _is_list),
+}
+
+
 def _type_rule(param: inspect.Parameter) -> Rule | None:
-    """What a parameter's annotation (or, without one, its default) says its values are."""
+    """What a parameter's annotation (or, without one, its default) says its values are; None
+    when it names a type the config cannot spell (a tensor) or has neither."""
     ann = param.annotation
+    if ann is param.empty:
+        ann = ""
     ann = ann if isinstance(ann, str) else getattr(ann, "__name__", "")
-    nullable = "None" in ann or "Optional" in ann or param.default is None
     if ann:
-        base = re.split(r"[\[| ]", ann.replace("Optional[", ""))[0]
+        ann = re.sub(r"\[[^\[\]]*\]", "", re.sub(r"\[[^\[\]]*\]", "", ann))  # drop [...]
+        names = [a.strip() for a in re.split(r"[|,]", ann.replace("Optional", "None|"))]
+        names = [n for n in names if n]
     else:
         d = param.default
         base = {bool: "bool", int: "int", float: "float", str: "str"}.get(type(d), "")
-        base = base or ("list" if isinstance(d, (list, tuple)) else "")
-    kind = {
-        "bool": ("must be true or false", lambda v: isinstance(v, bool)),
-        "int": ("must be an integer", _is_int),
-        "float": ("must be a number", _is_num),
-        "str": ("must be a string", lambda v: isinstance(v, str)),
-        "Sequence": ("must be a list", _is_list),
-        "list": ("must be a list", _is_list),
-        "tuple": ("must be a list", _is_list),
-    }.get(base)
-    if kind is None:
+        names = [base or ("list" if isinstance(d, (list, tuple)) else "")]
+    nullable = "None" in names or param.default is None
+    kinds = [n for n in names if n != "None"]
+    if not kinds or any(n not in TYPE_RULES for n in kinds):
         return None
-    words, test = kind
-    if nullable:
-        return Rule(words + " or null", lambda v: v is None or test(v))
-    return Rule(words, test)
+    words = list(dict.fromkeys(TYPE_RULES[n][0] for n in kinds))
+    tests = [TYPE_RULES[n][1] for n in kinds]
+    words += ["null"] if nullable else []
+    return Rule(
+        "must be " + " or ".join(words),
+        lambda v: (v is None and nullable) or any(t(v) for t in tests),
+    )
 
 
 @functools.cache

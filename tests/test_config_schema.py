@@ -280,3 +280,22 @@ def test_sweep_cells_are_the_first_cell_and_each_value_once(tmp_path):
     assert len(cells) == 5 and len({tuple(c) for c in cells}) == 5
     swept = {o for c in cells for o in c}
     assert {"field=plenoxels", "integrator=ours_mis", "integrator=ours_unbiased", "seed=1"} <= swept
+
+
+def test_a_cell_wrong_only_in_combination_fails_in_its_job_before_its_dataset(tmp_path):
+    """The preflight checks each swept value once, so min 60 (with max 85) and max 50 (with
+    min 5) pass; the cell (60, 50) is refused by its own job: a failed cell, no dataset."""
+    from nvsbench.bench import run, sweep
+
+    cfg = compose_bench(
+        "scene.min_elevation_deg=60",
+        "scene.max_elevation_deg=50",
+        f"results_dir={tmp_path / 'results'}",
+        f"cache_dir={tmp_path / 'cache'}",
+        hydra_node=False,
+    )
+    outcome = run.run(cfg)
+    sweep.STATE.failed.remove(outcome)
+    assert outcome.status == sweep.FAILED
+    assert outcome.error.startswith("config error: scene.min_elevation_deg=60: must be <=")
+    assert not (tmp_path / "cache").exists() and not (tmp_path / "results").exists()

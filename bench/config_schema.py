@@ -592,16 +592,19 @@ BUDGET = {
 }
 
 
+# What an equal-wall-time budget (wall_s set) needs besides (bench.run.wall_time_steps).
+WALL_TIME_NEEDS = {
+    "reference": "the budget name whose records calibrate the steps (e.g. quick)",
+    "calibrate_from": "the results dir of that equal-steps sweep",
+}
+
+
 def check_budget(node, prefix: str = "budget") -> None:
     v = check_keys(node, BUDGET, prefix)
     if v.get("wall_s") is not None:
-        for key in ("reference", "calibrate_from"):
+        for key, what in WALL_TIME_NEEDS.items():
             if not v.get(key):
-                raise ConfigError(
-                    f"{prefix}.{key}",
-                    v.get(key),
-                    f"required with {prefix}.wall_s: " + BUDGET[key].allowed[5:],
-                )
+                raise ConfigError(f"{prefix}.{key}", v.get(key), f"required with wall_s: {what}")
 
 
 VOLUME1D = {

@@ -127,7 +127,7 @@ MISUSES = [
     ("field.impl.upsample_at=[1.5]", "field.impl.upsample_at", "<= 1"),
     ("+field.impl.colour=1", "field.impl.colour", "allowed: resolution"),
     ("field.impl._target_=nvsbench.methods.fields.nope.Nope", "field.impl._target_", "import"),
-    ("+budget.wall_s=10", "budget.reference", "required with budget.wall_s"),
+    ("+budget.wall_s=10", "budget.reference", "required with wall_s"),
     ("+field.lr=1", "field.lr", "allowed in field: name, impl, optim, steps"),
     ("+sed=1", "sed", "allowed in the top level"),
     ("scene=blender", "scene.path", "required"),

@@ -134,7 +134,10 @@ def test_nvs_report_in_process(work, capsys, monkeypatch, args, expect):
         (["--integrators", "quadrature", "--baseline", "ours_mis"], "--baseline=ours_mis"),
         (["-o", "a_file/x"], "--out=a_file/x: cannot be created"),
         (["--cache-dir", "a_file"], "--cache-dir=a_file: exists and is not a folder"),
-        (["--set", "integrator.impl.n_samples=0"], "integrator.impl.n_samples=0: must be"),
+        (
+            ["--integrators", "quadrature", "--set", "integrator.impl.n_samples=0"],
+            "integrator.impl.n_samples=0: must be",
+        ),
         (["--set", "seed==1"], "override 'seed==1': cannot be parsed"),
         (
             ["--fields", "nerf", "--integrators", "quadrature", "--warmup-budget", "nope"],

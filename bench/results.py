@@ -18,7 +18,7 @@ import tempfile
 import time
 from importlib import metadata
 from pathlib import Path
-from typing import TypedDict
+from typing import NotRequired, TypedDict
 
 RECORD_NAME = "result.json"
 # Bumped when the record layout changes; reports refuse records of another major version.
@@ -55,10 +55,13 @@ class DatasetInfo(TypedDict):
     files_sha256: str | None  # sha256 over the per-file hashes (see files_digest)
 
 
-class Calibration(TypedDict):
+class Calibration(TypedDict, total=False):
     record: str  # the reference cell's folder name
     steps: int
     train_s: float
+    ref_units: float  # the reference cell's cost (bench.cost); absent: scaled from train_s
+    target_units: float  # the cost this cell was sized to spend
+    idle_reference_s: float  # seconds per reference unit that turned budget.wall_s into units
 
 
 class TrainInfo(TypedDict, total=False):
@@ -72,12 +75,33 @@ class TrainInfo(TypedDict, total=False):
     density_evals_per_ray: float
     color_evals_per_ray: float
     calibrated_from: Calibration  # only for a wall-time budget
+    # FLOPs of one training step at the end of training (torch flop counter; None: not countable)
+    flops_per_step: int | None
 
 
 class CurvePoint(TypedDict):
     step: int  # optimiser steps done
     train_s: float  # training seconds so far (checkpoint evaluation excluded); increasing
     psnr: float  # on the curve's fixed held-out pixels (CurveSet)
+    # Absent in older records:
+    cpu_s: NotRequired[float]  # process CPU seconds of training so far (all threads)
+    load: NotRequired[float | None]  # 1-minute load average at the checkpoint
+    ref_units: NotRequired[float]  # cost so far in reference units (bench.cost)
+    idle_s: NotRequired[float]  # ref_units × the cell's idle reference seconds
+
+
+class Cost(TypedDict, total=False):
+    """The cost model's inputs and results (bench.cost); absent in older records."""
+
+    reference: str  # the reference workload's name (bench.cost.REFERENCE_NAME)
+    threads: int  # torch threads the reference (and training) ran at
+    interval_s: float  # training seconds between interleaved samples
+    samples: list[list[float]]  # [train_s, wall_s, cpu_s] per interleaved reference sample
+    calibration: list[list[float]]  # [wall_s, cpu_s] per sample before training
+    idle_reference_s: float  # least reference time seen: the idle machine's
+    median_reference_s: float
+    ref_units: float  # the whole training run's cost in reference units
+    idle_s: float  # ref_units × idle_reference_s
 
 
 class CurveSet(TypedDict):
@@ -88,7 +112,12 @@ class CurveSet(TypedDict):
 
 class Timing(TypedDict, total=False):
     dataset_s: float
-    train_s: float  # excludes curve_eval_s
+    train_s: float  # wall seconds; excludes curve_eval_s and probe_s
+    cpu_s: float  # process CPU seconds of training (all threads; same exclusions)
+    cpu_per_wall: float  # cpu_s / train_s: ≈ threads when nothing else ran, less under load
+    probe_s: float  # the interleaved reference samples (bench.cost), not in train_s
+    load_start: float | None  # 1-minute load average when training started / ended
+    load_end: float | None
     curve_eval_s: float  # the anytime curve's checkpoint evaluations
     compile_s: float  # torch.compile before the training clock starts (compile=true), not train_s
     eval_s: float
@@ -146,6 +175,7 @@ class Record(_RecordHeader, total=False):
     renders: dict[str, str]  # file name -> sha256
     protocol: dict
     memory: Memory
+    cost: Cost
     # a failed cell
     error: str  # "ExceptionType: message"
     failed_phase: str  # the runner step that raised

@@ -26,12 +26,12 @@ import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
-from nvsbench.bench import claims, sweep
+from nvsbench.bench import claims, cost, sweep
 from nvsbench.bench import results as R
 from nvsbench.bench.data import RayBatch, rays_from_images
 from nvsbench.bench.evaluate import checkpoint_steps, curve_pixels, evaluate_views, pixel_psnr
 from nvsbench.bench.sweep import FAILED, SKIPPED, Outcome, first_line
-from nvsbench.bench.train import TrainingDiverged, train_field
+from nvsbench.bench.train import TrainingDiverged, step_flops, train_field
 from nvsbench.configs import CONFIG_DIR as CONFIG_ROOT
 from nvsbench.scenes import suite  # suite hook: ${nerf_synthetic_scenes:ROOT}, location_free
 
@@ -343,9 +343,10 @@ def build(cell: Cell, data: CellData):
 
 
 def train(cell: Cell, field_module, integrator, data: CellData):
-    """Step *train*: the harness's loop for the planned steps. Returns the record's ``train``
-    part, the training seconds, the anytime curve, the seconds its checkpoints took and the
-    seconds ``torch.compile`` took before the clock started (0 when ``compile=false``)."""
+    """Step *train*: the harness's loop for the planned steps, with the reference workload
+    interleaved (bench.cost). Returns the record's ``train`` part, the loop's
+    :class:`~nvsbench.bench.train.TrainResult`, the anytime curve (with each point's clocks and
+    cost) and the record's ``cost`` part."""
     cfg = cell.cfg
     steps, calibration = planned_steps(cfg)
     optim = cfg.field.optim
@@ -372,6 +373,7 @@ def train(cell: Cell, field_module, integrator, data: CellData):
         checkpoints=checkpoint_steps(steps, int(cfg.curve.points)),
         on_checkpoint=on_checkpoint,
         compile=bool(cfg.get("compile", False)),
+        probe=cost.ReferenceProbe(cell.device),
     )
     info: R.TrainInfo = {
         "steps": steps,
@@ -383,13 +385,51 @@ def train(cell: Cell, field_module, integrator, data: CellData):
         "loss_curve": tr.losses[:: max(1, len(tr.losses) // 100)],
         "density_evals_per_ray": tr.density_evals_per_ray,
         "color_evals_per_ray": tr.color_evals_per_ray,
+        "flops_per_step": step_flops(
+            field_module,
+            integrator,
+            data.train_rays,
+            batch_rays=batch_rays,
+            lr=float(optim.lr),
+            seed=int(cfg.seed),
+        ),
     }
     if calibration is not None:
         info["calibrated_from"] = calibration
+    times = [t for _, t, _ in tr.curve] + [tr.train_s]
+    cc = cost.cell_cost(times, tr.reference, tr.calibration)
     curve: list[R.CurvePoint] = [
-        {"step": step, "train_s": train_s, "psnr": value} for step, train_s, value in tr.curve
+        {"step": step, "train_s": train_s, "psnr": value, **clocks, "ref_units": u, "idle_s": i}
+        for (step, train_s, value), clocks, u, i in zip(
+            tr.curve, tr.curve_clocks, cc.ref_units, cc.idle_s, strict=False
+        )
     ]
-    return info, tr.train_s, curve, tr.checkpoint_s, tr.compile_s
+    cost_info: R.Cost = {
+        "reference": cost.REFERENCE_NAME,
+        "threads": torch.get_num_threads(),
+        "interval_s": cost.PROBE_INTERVAL_S,
+        "samples": tr.reference,
+        "calibration": tr.calibration,
+        "idle_reference_s": cc.idle_reference_s,
+        "median_reference_s": cc.median_reference_s,
+        "ref_units": cc.ref_units[-1],
+        "idle_s": cc.idle_s[-1],
+    }
+    return info, tr, curve, cost_info
+
+
+def clock_timing(tr) -> R.Timing:
+    """The record's training clocks: wall and CPU seconds, their ratio, the probe's seconds,
+    the load average around training and torch.compile's seconds."""
+    return {
+        "train_s": tr.train_s,
+        "cpu_s": tr.cpu_s,
+        "cpu_per_wall": tr.cpu_s / max(tr.train_s, 1e-9),
+        "probe_s": tr.probe_s,
+        "load_start": tr.load_start,
+        "load_end": tr.load_end,
+        "compile_s": tr.compile_s,
+    }
 
 
 def evaluate(cell: Cell, field_module, integrator, data: CellData) -> dict:
@@ -483,14 +523,15 @@ def run_steps(cell: Cell) -> R.Record:
             rec["dataset"] = data.info
             field_module, integrator = step("build", build, cell, data)
             rec["n_params"] = int(sum(p.numel() for p in field_module.parameters()))
-            rec["train"], timing["train_s"], curve, curve_s, timing["compile_s"] = step(
+            rec["train"], tr, curve, rec["cost"] = step(
                 "train", train, cell, field_module, integrator, data
             )
+            timing.update(clock_timing(tr))
             if data.curve_set is not None:
                 rec["curve"], rec["curve_set"], timing["curve_eval_s"] = (
                     curve,
                     data.curve_set,
-                    curve_s,
+                    tr.checkpoint_s,
                 )
             ev = step(
                 "evaluate", timed(timing, "eval_s", evaluate), cell, field_module, integrator, data

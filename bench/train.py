@@ -21,6 +21,7 @@ import torch
 from torch import Tensor
 
 from nvsbench.bench.compile import compile_for_training
+from nvsbench.bench.cost import CALIBRATION_SAMPLES, PROBE_INTERVAL_S, load_average
 from nvsbench.bench.data import RayBatch, composite_render
 
 # Adam's epsilon: the PyTorch default is 1e-8; hash tables and grids with tiny gradients train
@@ -51,6 +52,17 @@ class TrainResult:
     # (step, train_s, value) at each checkpoint; train_s excludes all checkpoint time
     curve: list[tuple[int, float, float]] = field(default_factory=list)
     checkpoint_s: float = 0.0  # wall seconds spent in checkpoint evaluation (not in train_s)
+    # process CPU seconds of training (all threads; checkpoints and reference samples excluded)
+    cpu_s: float = 0.0
+    # per curve point: {"cpu_s": CPU seconds so far, "load": 1-min load average or None}
+    curve_clocks: list[dict] = field(default_factory=list)
+    # the interleaved reference workload (bench.cost): [train_s, wall_s, cpu_s] per sample, and
+    # [wall_s, cpu_s] per calibration sample before training; both empty without a probe
+    reference: list[list[float]] = field(default_factory=list)
+    calibration: list[list[float]] = field(default_factory=list)
+    probe_s: float = 0.0  # wall seconds spent sampling the reference (not in train_s)
+    load_start: float | None = None  # 1-min load average when training started / ended
+    load_end: float | None = None
 
     @property
     def final_psnr(self) -> float:
@@ -119,6 +131,8 @@ def train_field(
     checkpoints: Sequence[int] = (),
     on_checkpoint: Callable[[object], float] | None = None,
     clock: Callable[[], float] = time.perf_counter,
+    probe=None,
+    probe_interval_s: float = PROBE_INTERVAL_S,
 ) -> TrainResult:
     """Train ``field_module`` with ``integrator`` on the rays of ``data``.
 
@@ -138,6 +152,9 @@ def train_field(
             field with the RNG states saved and restored, so a run with checkpoints trains
             exactly as one without.
         clock: the wall clock (seconds).
+        probe: a :class:`~nvsbench.bench.cost.ReferenceProbe`, sampled before training
+            (calibration), every ``probe_interval_s`` training seconds, at each checkpoint and
+            at the end, off the training clock (``result.reference``); None: no samples.
 
     Raises:
         TrainingDiverged: the loss became non-finite (step and loss recorded).
@@ -169,20 +186,46 @@ def train_field(
 
         bar = tqdm(total=steps, desc="train", dynamic_ncols=True, mininterval=1.0)
     checkpoints = set(checkpoints) if on_checkpoint is not None else set()
-    paused = 0.0  # checkpoint seconds, off the training clock
+    paused = 0.0  # checkpoint and probe seconds, off the training clock
+    paused_cpu = 0.0  # their process CPU seconds, off the CPU clock
+    last_probe = -math.inf  # training seconds at the last reference sample
+
+    def sample_reference(train_s: float) -> None:
+        nonlocal paused, paused_cpu, last_probe
+        t0, c0 = clock(), time.process_time()
+        wall, cpu = probe.sample()
+        result.reference.append([train_s, wall, cpu])
+        last_probe = train_s
+        dt = clock() - t0
+        paused += dt
+        paused_cpu += time.process_time() - c0
+        result.probe_s += dt
 
     def checkpoint(done: int) -> None:
-        nonlocal paused
-        t0 = clock()
+        nonlocal paused, paused_cpu
+        t0, c0 = clock(), time.process_time()
         train_s = t0 - t_start - paused
+        cpu_s = c0 - c_start - paused_cpu
+        load = load_average()
+        if probe is not None:
+            sample_reference(train_s)
+        t1, c1 = clock(), time.process_time()
         with frozen_rng(device):
             # On a copy: evaluation may build caches or change a field's mode, and even a
             # float-level change in what training later reads would move the final numbers.
             value = on_checkpoint(copy.deepcopy(field_module))
-        paused += clock() - t0
+        dt = clock() - t1
+        paused += dt
+        paused_cpu += time.process_time() - c1
+        result.checkpoint_s += dt
         result.curve.append((done, train_s, float(value)))
+        result.curve_clocks.append({"cpu_s": cpu_s, "load": load})
 
-    t_start = clock()
+    if probe is not None:
+        for _ in range(CALIBRATION_SAMPLES):
+            result.calibration.append(list(probe.sample()))
+    result.load_start = load_average()
+    t_start, c_start = clock(), time.process_time()
     for step in range(steps):
         idx = torch.randint(len(data), (batch_rays,), generator=gen).to(device)
         batch = data.index(idx)
@@ -207,6 +250,8 @@ def train_field(
         if step + 1 in checkpoints:
             checkpoint(step + 1)
         elapsed = clock() - t_start - paused
+        if probe is not None and elapsed - last_probe >= probe_interval_s:
+            sample_reference(elapsed)
         if bar is not None and (step % log_every == 0 or step == steps - 1):
             bar.set_postfix(
                 loss=f"{result.losses[-1]:.4f}",
@@ -220,7 +265,10 @@ def train_field(
                 checkpoint(step + 1)
             break
     result.train_s = clock() - t_start - paused
-    result.checkpoint_s = paused
+    result.cpu_s = time.process_time() - c_start - paused_cpu
+    result.load_end = load_average()
+    if probe is not None:
+        sample_reference(result.train_s)  # the last stretch has a sample of its own
     if bar is not None:
         bar.close()
     n_rays = result.steps_done * batch_rays
@@ -229,3 +277,33 @@ def train_field(
     result.color_evals_per_ray = col / n_rays
     field_module.eval()
     return result
+
+
+def step_flops(field_module, integrator, data: RayBatch, *, batch_rays: int, lr: float, seed: int):
+    """FLOPs of one training step (forward, backward, optimiser) of ``field_module`` as it is
+    now, counted by ``torch.utils.flop_counter.FlopCounterMode`` (matmul-like ops) on a copy
+    with the RNG states saved and restored: a deterministic cost beside the evaluation counts.
+    None when the counter cannot run the step (e.g. a compiled field)."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    device = next(iter(field_module.parameters()), torch.empty(0)).device
+    hit = (data.far > data.near).nonzero(as_tuple=True)[0]
+    data = data.index(hit).to(device)
+    with frozen_rng(device):
+        model = copy.deepcopy(field_module).train()
+        opt = make_optimizer(model, lr)
+        gen = torch.Generator().manual_seed(seed)
+        try:
+            with FlopCounterMode(display=False) as counter:
+                idx = torch.randint(len(data), (batch_rays,), generator=gen).to(device)
+                batch = data.index(idx)
+                out = integrator.render(
+                    model, batch.rays, batch.near, batch.far, train=True, generator=gen
+                )
+                loss, _ = step_loss(model, out, batch.rgb)
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                opt.step()
+        except Exception:  # the counter is a bonus figure: never a reason for a cell to fail
+            return None
+    return int(counter.get_total_flops())

@@ -114,3 +114,74 @@ def test_a_run_stopped_by_time_ends_its_curve_at_its_last_step(tiny):
     tr, _ = tiny(checkpoints=[STEPS], time_limit_s=0.0)
     assert tr.stopped_by_time and tr.steps_done == 1
     assert [step for step, _, _ in tr.curve] == [1]
+
+
+class FakeProbe:
+    """A reference workload that takes "1000 s" on the clock and reports fixed timings."""
+
+    def __init__(self, offset):
+        self.offset, self.calls = offset, 0
+
+    def sample(self):
+        self.calls += 1
+        self.offset[0] += FAKE_EVAL_S
+        return 0.004, 0.003
+
+
+def test_reference_samples_are_off_the_clock_and_do_not_change_training(tiny):
+    plain, plain_field = tiny()
+    offset = [0.0]
+    probe = FakeProbe(offset)
+    planned = checkpoint_steps(STEPS, 4)
+    tr, field = tiny(
+        checkpoints=planned,
+        clock=lambda: time.perf_counter() + offset[0],
+        probe=probe,
+        probe_interval_s=0.0,  # a sample after every step
+    )
+    assert tr.losses == plain.losses
+    for a, b in zip(plain_field.parameters(), field.parameters(), strict=True):
+        assert torch.equal(a, b)
+    assert tr.train_s < FAKE_EVAL_S and tr.probe_s >= len(tr.reference) * FAKE_EVAL_S - 1
+    assert probe.calls == len(tr.reference) + len(tr.calibration)
+    # calibration before training; one per step, one per checkpoint and one at the end
+    assert len(tr.calibration) == 5 and tr.calibration[0] == [0.004, 0.003]
+    assert len(tr.reference) == STEPS + len(planned) + 1
+    assert [s[0] for s in tr.reference] == sorted(s[0] for s in tr.reference)
+    assert tr.reference[-1][0] == pytest.approx(tr.train_s)
+    # every curve point has its clocks; CPU seconds grow and never exceed threads x wall
+    assert len(tr.curve_clocks) == len(tr.curve) == len(planned)
+    cpu = [c["cpu_s"] for c in tr.curve_clocks]
+    assert all(a <= b for a, b in zip(cpu, cpu[1:], strict=False)) and 0 < cpu[-1] <= tr.cpu_s
+    assert tr.cpu_s <= torch.get_num_threads() * tr.train_s + 0.05
+
+
+def test_step_flops_counts_one_step_on_a_copy(tiny, lego_brick_32):
+    from nvsbench.bench.train import step_flops
+
+    tr, field = tiny()
+    split = lego_brick_32.split("train")
+    rays = rays_from_images(split.images, split.poses, split.focal, lego_brick_32.aabb)
+    before = [p.detach().clone() for p in field.parameters()]
+    torch.manual_seed(3)
+    want = torch.rand(2)
+    torch.manual_seed(3)
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        cfg = compose("bench", overrides=["field=nerf", "integrator=quadrature"])
+    nerf = instantiate(cfg.field.impl, aabb=np.asarray(lego_brick_32.aabb).tolist())
+    integ = instantiate(cfg.integrator.impl)
+    torch.manual_seed(3)
+    n1 = step_flops(nerf, integ, rays, batch_rays=64, lr=0.1, seed=0)
+    n2 = step_flops(nerf, integ, rays, batch_rays=64, lr=0.1, seed=0)
+    assert torch.equal(torch.rand(2), want)  # the RNG did not move
+    assert n1 == n2 and n1 > 0  # an MLP: matmuls forward and backward
+    # plenoxels has no matmul: the counter's count is 0, not a guess
+    assert step_flops(field, tiny_integrator(), rays, batch_rays=64, lr=0.1, seed=0) == 0
+    for a, b in zip(before, field.parameters(), strict=True):
+        assert torch.equal(a, b)
+
+
+def tiny_integrator():
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        cfg = compose("bench", overrides=["integrator=quadrature"])
+    return instantiate(cfg.integrator.impl)

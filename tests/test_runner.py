@@ -92,6 +92,33 @@ def test_record_has_its_anytime_curve_at_the_planned_checkpoints(sweep_dir):
         assert r["curve_set"] == {"split": "val", "views": 1, "pixels": 256}  # 16x16, 1 view
 
 
+def test_record_carries_cpu_time_load_and_the_reference_cost(sweep_dir):
+    from nvsbench.bench import cost
+
+    for r in records(sweep_dir):
+        t, c = r["timing"], r["cost"]
+        assert 0 < t["cpu_s"] and t["cpu_per_wall"] == pytest.approx(t["cpu_s"] / t["train_s"])
+        assert t["probe_s"] > 0 and "load_start" in t and "load_end" in t
+        assert (
+            c["reference"] == cost.REFERENCE_NAME and c["threads"] == r["machine"]["torch_threads"]
+        )
+        assert len(c["calibration"]) == cost.CALIBRATION_SAMPLES
+        # a sample at each checkpoint and at the end, on the training clock
+        assert len(c["samples"]) >= len(r["curve"]) + 1
+        assert c["samples"][-1][0] == pytest.approx(t["train_s"])
+        # the normalisation is recomputable from the raw samples
+        again = cost.cell_cost(
+            [p["train_s"] for p in r["curve"]] + [t["train_s"]], c["samples"], c["calibration"]
+        )
+        assert again.ref_units[-1] == pytest.approx(c["ref_units"])
+        assert again.idle_s[-1] == pytest.approx(c["idle_s"])
+        assert [p["ref_units"] for p in r["curve"]] == pytest.approx(again.ref_units[:-1])
+        units = [p["ref_units"] for p in r["curve"]]
+        assert all(0 < a < b for a, b in zip(units, units[1:], strict=False))
+        assert all("cpu_s" in p and "load" in p and p["idle_s"] > 0 for p in r["curve"])
+        assert isinstance(r["train"]["flops_per_step"], int) and r["train"]["flops_per_step"] >= 0
+
+
 def test_record_names_the_dataset_files_it_trained_on(sweep_dir):
     from nvsbench.bench.results import files_digest
 

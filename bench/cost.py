@@ -1,0 +1,228 @@
+"""The cost model: training seconds expressed in a machine-normalised unit.
+
+A wall-clock second depends on what else the machine was doing. A small fixed *reference
+workload* (a matmul and a gather / scatter on fixed inputs, a few ms) is timed interleaved with
+training, off the training clock; a stretch of training that took ``dt`` wall seconds while the
+reference took ``r`` seconds costs ``dt / r`` *reference units*. Load that slows the step and the
+reference alike cancels in the ratio; a slower step does not. *Idle seconds* = reference units ×
+the reference's time on an idle machine (the least reference time observed), a figure in seconds
+comparable across cells and loads (docs/design.md §10).
+
+Everything below :class:`ReferenceProbe` is a pure function on timings, so a record's raw
+reference samples are enough to recompute (or re-model) its costs.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+# The reference workload's identity: records with another name are not in the same unit.
+REFERENCE_NAME = "matmul256x2+gather32k-v1"
+MATMUL_N, MATMUL_REPEATS = 256, 2
+GATHER_ROWS, GATHER_WIDTH, GATHER_INDICES = 16384, 16, 32768
+REFERENCE_SEED = 0
+# Reference samples taken before training starts: the cell's idle-ish calibration.
+CALIBRATION_SAMPLES = 5
+# Training seconds between interleaved reference samples: often enough to follow a load that
+# changes over seconds, rare enough that the probe costs about 1 % of training.
+PROBE_INTERVAL_S = 0.5
+# Reference samples on each side of a sample in the rolling median that sets the local unit:
+# a window of 5 samples (about 2.5 s of training) damps one sample hit by a scheduler slice.
+HALF_WINDOW = 2
+
+
+class ReferenceProbe:
+    """The fixed reference workload on ``device``, at the current torch thread count.
+
+    ``sample()`` runs it once and returns its ``(wall_s, cpu_s)`` (process CPU seconds, all
+    threads). Inputs are drawn once from a private generator, so the global RNG never moves.
+    """
+
+    name = REFERENCE_NAME
+
+    def __init__(self, device: str | torch.device = "cpu"):
+        self.device = torch.device(device)
+        gen = torch.Generator().manual_seed(REFERENCE_SEED)
+        self.a = torch.randn(MATMUL_N, MATMUL_N, generator=gen).to(self.device)
+        self.table = torch.randn(GATHER_ROWS, GATHER_WIDTH, generator=gen).to(self.device)
+        self.index = torch.randint(GATHER_ROWS, (GATHER_INDICES,), generator=gen).to(self.device)
+        self.threads = torch.get_num_threads()
+        self.sample()  # warm-up: first-call allocations are not the machine's speed
+
+    def _sync(self) -> None:
+        if self.device.type == "cuda":
+            torch.cuda.synchronize(self.device)
+
+    def _work(self) -> float:
+        x = self.a
+        for _ in range(MATMUL_REPEATS):
+            x = torch.tanh(x @ self.a)
+        rows = self.table.index_select(0, self.index)
+        acc = torch.zeros_like(self.table).index_add_(0, self.index, rows)
+        return float(x[0, 0] + acc[0, 0])
+
+    def sample(self) -> tuple[float, float]:
+        self._sync()
+        w0, c0 = time.perf_counter(), time.process_time()
+        with torch.no_grad():
+            self._work()
+        self._sync()
+        return time.perf_counter() - w0, time.process_time() - c0
+
+
+def load_average() -> float | None:
+    """The 1-minute load average (None where the OS has none)."""
+    try:
+        return float(os.getloadavg()[0])
+    except (OSError, AttributeError):
+        return None
+
+
+# --- Pure functions on timings ---
+
+
+def _windows(m: int, half_window: int) -> tuple[np.ndarray, np.ndarray]:
+    """``[m, 2h+1]`` indices of each sample's window (clipped at the ends: ``[m]`` counts of
+    valid entries, the valid ones first)."""
+    lo = np.maximum(np.arange(m) - half_window, 0)
+    hi = np.minimum(np.arange(m) + half_window, m - 1)
+    count = hi - lo + 1
+    idx = lo[:, None] + np.arange(2 * half_window + 1)[None, :]
+    return np.minimum(idx, m - 1), count
+
+
+def _window_median(values: np.ndarray, idx: np.ndarray, count: np.ndarray) -> np.ndarray:
+    """Median over the first ``count`` entries of each row of ``values[..., idx]``."""
+    v = values[..., idx]
+    valid = np.arange(idx.shape[1])[None, :] < count[:, None]
+    return np.nanmedian(np.where(valid, v, np.nan), axis=-1)
+
+
+def local_reference(samples_r, half_window: int = HALF_WINDOW) -> np.ndarray:
+    """Rolling median of reference seconds ``[m]`` over ``2·half_window + 1`` neighbouring
+    samples (the window shrinks at the ends): the reference's time under the load around each
+    sample. Example: ``[1, 1, 9, 1, 1]`` → all 1 (one outlier in five is ignored)."""
+    r = np.asarray(samples_r, dtype=float)
+    if r.ndim != 1 or r.size == 0 or not np.all(r > 0):
+        raise ValueError(f"reference samples must be a non-empty [m] of seconds > 0, got {r!r}")
+    idx, count = _windows(r.size, half_window)
+    return _window_median(r, idx, count)
+
+
+def ref_units_at(times, samples_t, samples_r, half_window: int = HALF_WINDOW) -> np.ndarray:
+    """Cumulative cost in reference units at each training-clock time of ``times``.
+
+    The training clock ``[0, T]`` is cut at the midpoints between consecutive sample times;
+    each piece costs its wall seconds over the local reference (:func:`local_reference`) of the
+    sample it holds: cost(T) = ∫_0^T dt / r̃(t). A load factor L(t) that stretches both the
+    step and the reference leaves it unchanged (dt and r̃ both scale by L).
+
+    Args:
+        times: ``[n]`` training seconds (non-decreasing), e.g. a curve's checkpoints.
+        samples_t: ``[m]`` training-clock positions at which the reference was sampled.
+        samples_r: ``[m]`` the reference's seconds at those samples.
+
+    Returns:
+        ``[n]`` reference units spent by each of ``times``.
+    """
+    t = np.asarray(times, dtype=float)
+    st = np.asarray(samples_t, dtype=float)
+    order = np.argsort(st, kind="stable")
+    st = st[order]
+    rl = local_reference(np.asarray(samples_r, dtype=float)[order], half_window)
+    if st.shape != rl.shape:
+        raise ValueError(f"samples_t {st.shape} and samples_r {rl.shape} differ in length")
+    # piece k covers [edge_k, edge_{k+1}) with rate 1 / rl[k]
+    edges = np.concatenate([[-np.inf], (st[1:] + st[:-1]) / 2, [np.inf]])
+    lo = np.maximum(edges[:-1], 0.0)
+    out = np.empty(t.shape)
+    for i, ti in enumerate(t):
+        covered = np.clip(ti - lo, 0.0, np.maximum(edges[1:] - lo, 0.0))
+        out[i] = float(np.sum(covered / rl))
+    return out
+
+
+def idle_reference_s(samples_r) -> float:
+    """The reference's time on an idle machine, estimated as the least time observed."""
+    r = np.asarray(samples_r, dtype=float)
+    if r.size == 0:
+        raise ValueError("no reference samples")
+    return float(np.min(r))
+
+
+@dataclass
+class CellCost:
+    """A run's cost at each curve checkpoint and at the end."""
+
+    ref_units: list[float]  # at each of the times asked for
+    idle_s: list[float]  # ref_units × idle reference seconds
+    idle_reference_s: float
+    median_reference_s: float
+
+
+def cell_cost(times, samples: list[list[float]], calibration: list[list[float]]) -> CellCost:
+    """Reference units and idle seconds at ``times`` from a run's raw reference samples
+    (``[train_s, wall_s, cpu_s]`` rows) and its calibration samples (``[wall_s, cpu_s]``, taken
+    before training; they set the idle estimate, never the local unit)."""
+    if not samples:
+        raise ValueError("no interleaved reference samples")
+    st = [s[0] for s in samples]
+    sr = [s[1] for s in samples]
+    units = ref_units_at(times, st, sr)
+    idle = idle_reference_s(sr + [c[0] for c in calibration])
+    return CellCost(units.tolist(), (units * idle).tolist(), idle, float(np.median(np.asarray(sr))))
+
+
+def cost_replicates(
+    times, samples: list[list[float]], n: int, rng: np.random.Generator
+) -> np.ndarray:
+    """``[n, len(times)]`` bootstrap replicates of :func:`ref_units_at`: each replicate
+    resamples the reference samples inside every rolling window (the timing noise of the
+    unit), keeping their positions on the training clock (the load they followed)."""
+    st = np.asarray([s[0] for s in samples], dtype=float)
+    sr = np.asarray([s[1] for s in samples], dtype=float)
+    order = np.argsort(st, kind="stable")
+    st, sr = st[order], sr[order]
+    idx, count = _windows(sr.size, HALF_WINDOW)
+    # each window resampled with replacement: a draw among its own `count` members per slot
+    pick = np.floor(rng.random((n, *idx.shape)) * count[None, :, None]).astype(int)
+    rows = np.arange(sr.size)[:, None]
+    members = idx[rows, np.minimum(pick, idx.shape[1] - 1)]  # [n, m, w]
+    drawn = sr[members]
+    valid = np.arange(idx.shape[1])[None, None, :] < count[None, :, None]
+    rl = np.nanmedian(np.where(valid, drawn, np.nan), axis=-1)  # [n, m]
+    return np.stack([ref_units_at(times, st, rl[b], half_window=0) for b in range(n)])
+
+
+def cost_to_target(curve: list[dict], target: float, key: str = "ref_units") -> float | None:
+    """Cost (``key`` of the first checkpoint whose PSNR ≥ ``target``), or None if never."""
+    for p in curve:
+        if p.get(key) is not None and math.isfinite(p["psnr"]) and p["psnr"] >= target:
+            return float(p[key])
+    return None
+
+
+def psnr_at_cost(curve: list[dict], cost: float, key: str = "ref_units") -> float | None:
+    """PSNR of the last checkpoint at or before ``cost``; None when the run never spent that
+    much or has no checkpoint that early (never extrapolates)."""
+    if not curve or curve[-1].get(key) is None or curve[-1][key] < cost:
+        return None
+    before = [p for p in curve if p[key] <= cost]
+    return float(before[-1]["psnr"]) if before else None
+
+
+def equal_cost_steps(ref_steps: int, ref_units: float, target_units: float) -> int:
+    """Steps that spend ``target_units`` reference units, scaled from a run that spent
+    ``ref_units`` in ``ref_steps`` steps (≥ 1)."""
+    if ref_steps < 1 or not ref_units > 0 or not target_units > 0:
+        raise ValueError(
+            f"equal cost needs ref_steps >= 1 and costs > 0, got {ref_steps}, {ref_units}, "
+            f"{target_units}"
+        )
+    return max(1, round(ref_steps * target_units / ref_units))

@@ -1,0 +1,129 @@
+"""The cost model on synthetic timings: load on the step and the reference cancels, load on the
+step alone does not; the reference probe; costs read from curves."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from nvsbench.bench import cost
+
+STEP_S, REF_S = 0.010, 0.004  # an idle step and an idle reference
+STEPS, EVERY = 2000, 25  # a reference sample every 25 steps
+
+
+def simulate(step_load, ref_load, noise: float = 0.0, seed: int = 0):
+    """A synthetic run: step ``k`` takes ``STEP_S · step_load(k)`` wall seconds, a reference
+    sample after every ``EVERY`` steps takes ``REF_S · ref_load(k)`` (× lognormal noise).
+    Returns (train_s at the end, samples as [train_s, wall_s, cpu_s] rows)."""
+    rng = np.random.default_rng(seed)
+    t, samples = 0.0, []
+    for k in range(STEPS):
+        t += STEP_S * step_load(k)
+        if (k + 1) % EVERY == 0:
+            r = REF_S * ref_load(k) * float(np.exp(noise * rng.standard_normal()))
+            samples.append([t, r, REF_S])
+    return t, samples
+
+
+IDLE_UNITS = STEPS * STEP_S / REF_S  # the run's cost on an idle machine
+
+
+def units(train_s, samples):
+    return float(cost.ref_units_at([train_s], [s[0] for s in samples], [s[1] for s in samples])[0])
+
+
+def test_a_slow_down_of_step_and_reference_together_cancels():
+    def load(k):  # idle, then 3x slower for the middle third, then 1.5x
+        return 1.0 if k < 700 else 3.0 if k < 1400 else 1.5
+
+    wall, samples = simulate(load, load)
+    idle_wall, idle_samples = simulate(lambda k: 1.0, lambda k: 1.0)
+    assert wall / idle_wall > 1.7  # the wall clock moved a lot ...
+    assert units(wall, samples) == pytest.approx(IDLE_UNITS, rel=0.01)  # ... the cost did not
+    assert units(idle_wall, idle_samples) == pytest.approx(IDLE_UNITS, rel=1e-9)
+
+
+def test_a_slow_down_of_the_step_alone_shows_in_the_cost():
+    wall, samples = simulate(lambda k: 2.0, lambda k: 1.0)
+    assert units(wall, samples) == pytest.approx(2 * IDLE_UNITS, rel=1e-9)
+    # and a slower reference alone makes the same steps look cheaper, by the same factor
+    wall, samples = simulate(lambda k: 1.0, lambda k: 2.0)
+    assert units(wall, samples) == pytest.approx(IDLE_UNITS / 2, rel=1e-9)
+
+
+def test_noisy_reference_samples_stay_within_a_few_percent():
+    def load(k):
+        return 1.0 + (k // 400) % 2  # alternating 1x / 2x, in blocks of 400 steps
+
+    wall, samples = simulate(load, load, noise=0.1, seed=3)
+    assert units(wall, samples) == pytest.approx(IDLE_UNITS, rel=0.05)
+
+
+def test_local_reference_ignores_one_outlier_in_a_window():
+    assert cost.local_reference([1.0, 1.0, 9.0, 1.0, 1.0]).tolist() == [1.0] * 5
+    assert cost.local_reference([1.0, 3.0]).tolist() == [2.0, 2.0]  # window clipped at the ends
+    with pytest.raises(ValueError, match="reference samples"):
+        cost.local_reference([1.0, 0.0])
+
+
+def test_cumulative_cost_at_checkpoints_is_piecewise_exact():
+    # samples at t = 1 (ref 1 s) and t = 3 (ref 2 s): the pieces split at t = 2
+    got = cost.ref_units_at([0.0, 1.0, 2.0, 4.0], [1.0, 3.0], [1.0, 2.0], half_window=0)
+    np.testing.assert_allclose(got, [0.0, 1.0, 2.0, 3.0])
+
+
+def test_cell_cost_takes_the_idle_reference_from_every_sample():
+    samples = [[1.0, 0.5, 0.1], [2.0, 0.5, 0.1]]
+    cc = cost.cell_cost([1.0, 2.0], samples, calibration=[[0.25, 0.1]])
+    assert cc.idle_reference_s == 0.25 and cc.median_reference_s == 0.5
+    np.testing.assert_allclose(cc.ref_units, [2.0, 4.0])
+    np.testing.assert_allclose(cc.idle_s, [0.5, 1.0])
+
+
+def test_cost_replicates_bracket_the_estimate_and_collapse_without_noise():
+    wall, samples = simulate(lambda k: 1.0, lambda k: 1.0)
+    reps = cost.cost_replicates([wall], samples, 50, np.random.default_rng(0))
+    np.testing.assert_allclose(reps, IDLE_UNITS)
+    wall, samples = simulate(lambda k: 1.0, lambda k: 1.0, noise=0.2)
+    reps = cost.cost_replicates([wall / 2, wall], samples, 200, np.random.default_rng(0))
+    assert reps.shape == (200, 2) and np.all(reps[:, 0] < reps[:, 1])
+    est = units(wall, samples)
+    assert np.quantile(reps[:, 1], 0.02) < est < np.quantile(reps[:, 1], 0.98)
+    assert reps[:, 1].std() > 0
+
+
+def test_cost_to_target_and_psnr_at_cost_read_the_curve_without_extrapolating():
+    curve = [
+        {"step": 1, "train_s": 1.0, "psnr": 10.0, "ref_units": 100.0},
+        {"step": 2, "train_s": 2.0, "psnr": 20.0, "ref_units": 200.0},
+        {"step": 4, "train_s": 4.0, "psnr": 25.0, "ref_units": 400.0},
+    ]
+    assert cost.cost_to_target(curve, 20.0) == 200.0
+    assert cost.cost_to_target(curve, 15.0) == 200.0
+    assert cost.cost_to_target(curve, 30.0) is None
+    assert cost.psnr_at_cost(curve, 300.0) == 20.0
+    assert cost.psnr_at_cost(curve, 50.0) is None  # before the first checkpoint
+    assert cost.psnr_at_cost(curve, 500.0) is None  # never spent that much
+    assert cost.psnr_at_cost([{"psnr": 1.0, "train_s": 1.0}], 0.5) is None  # an older record
+
+
+def test_equal_cost_steps_scale_with_the_target():
+    assert cost.equal_cost_steps(100, 1000.0, 2500.0) == 250
+    assert cost.equal_cost_steps(100, 1000.0, 1.0) == 1
+    with pytest.raises(ValueError, match="equal cost"):
+        cost.equal_cost_steps(100, 0.0, 10.0)
+
+
+def test_reference_probe_times_its_work_and_leaves_the_global_rng_alone():
+    torch.manual_seed(7)
+    want = torch.rand(3)
+    torch.manual_seed(7)
+    probe = cost.ReferenceProbe("cpu")
+    wall, cpu = probe.sample()
+    assert wall > 0 and cpu > 0 and probe.threads == torch.get_num_threads()
+    assert torch.equal(torch.rand(3), want)
+    # the same inputs every time: the work is fixed
+    again = cost.ReferenceProbe("cpu")
+    assert torch.equal(again.a, probe.a) and torch.equal(again.index, probe.index)

@@ -20,6 +20,7 @@ import pandas as pd
 
 from nvsbench.bench import published
 from nvsbench.bench import verdicts as V
+from nvsbench.bench.report_cost import cost_section
 from nvsbench.bench.results import STATUS_OK, find_records
 
 # Published numbers, for context only: their scenes, resolutions and budgets differ from ours.
@@ -699,6 +700,7 @@ def write_report(
     for sec in extra_sections or []:
         if Path(sec).exists():
             lines += [Path(sec).read_text().strip(), ""]
+    lines += cost_section(records)  # bench/report_cost.py: cost in reference units, speed-ups
     lines += published.published_section(df, records)  # per-scene papers' numbers, Kendall tau
     lines += [
         "## Published numbers for context",

@@ -1,0 +1,206 @@
+"""The report's cost section: what each configuration paid, in reference units, with intervals.
+
+Per scene, from the records' anytime curves and their reference samples (bench.cost): each
+configuration's cost to reach a PSNR target every configuration reaches, its PSNR at the cost
+every configuration spent, and for each pair (integrators on one field, fields on one
+integrator) the speed-up of A over B (B's cost to the target over A's) with a 95 % interval
+from a two-level bootstrap: seeds resampled as pairs, and each cell's cost drawn from its own
+timing replicates (its reference samples resampled, :func:`~nvsbench.bench.cost.cost_replicates`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+
+from nvsbench.bench import cost
+from nvsbench.bench.results import STATUS_OK
+from nvsbench.bench.verdicts import BOOTSTRAP_SEED, CONFIDENCE, mean_pm_std
+
+FASTER, SLOWER, NO_DIFFERENCE = "faster", "slower", "no significant difference"
+# Fewer seeds than this: the interval would hold timing noise only, not the run-to-run spread
+# of what a method does (its pruning, its curve), so no verdict is called.
+MIN_SEEDS = 3
+N_RESAMPLES = 2000  # outer bootstrap draws
+N_REPLICATES = 200  # timing replicates per cell
+TARGET_STEP_DB = 0.5  # the PSNR target is rounded down to a multiple of this
+
+
+def cost_cells(records: list[dict]) -> pd.DataFrame:
+    """One row per ok record whose curve carries reference units: its key, curve and cost."""
+    rows = []
+    for r in records:
+        curve = r.get("curve") or []
+        if r.get("status") != STATUS_OK or not curve or "ref_units" not in curve[-1]:
+            continue
+        timing, c = r.get("timing", {}), r.get("cost", {})
+        rows.append(
+            {
+                "scene": r.get("scene"),
+                "field": r.get("field"),
+                "integrator": r.get("integrator"),
+                "n_color": (r.get("config", {}).get("integrator") or {}).get("n_color"),
+                "seed": r.get("seed"),
+                "curve": curve,
+                "samples": c.get("samples") or [],
+                "ref_units": c.get("ref_units", curve[-1]["ref_units"]),
+                "idle_s": c.get("idle_s", np.nan),
+                "train_s": timing.get("train_s", np.nan),
+                "cpu_s": timing.get("cpu_s", np.nan),
+                "load": timing.get("load_end", np.nan),
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def psnr_target(cells: pd.DataFrame) -> float:
+    """The highest PSNR (a multiple of ``TARGET_STEP_DB``) every cell's curve reaches."""
+    best = min(max(p["psnr"] for p in c if math.isfinite(p["psnr"])) for c in cells.curve)
+    return TARGET_STEP_DB * math.floor(best / TARGET_STEP_DB)
+
+
+def target_replicates(row, target: float, rng: np.random.Generator) -> np.ndarray | None:
+    """``[N_REPLICATES]`` timing replicates of one cell's cost to ``target`` (None: never)."""
+    hit = [p for p in row.curve if math.isfinite(p["psnr"]) and p["psnr"] >= target]
+    if not hit:
+        return None
+    if not row.samples:
+        return np.full(N_REPLICATES, float(hit[0]["ref_units"]))
+    return cost.cost_replicates([hit[0]["train_s"]], row.samples, N_REPLICATES, rng)[:, 0]
+
+
+def speed_up(a: dict, b: dict) -> tuple[float, float, float, int]:
+    """Speed-up of A over B (geometric mean over seeds of B's cost / A's) and its bootstrap
+    interval. ``a``, ``b``: ``{seed: [N_REPLICATES] cost replicates}``; the point estimate uses
+    each cell's median replicate. Returns ``(ratio, low, high, n_seeds)``."""
+    seeds = sorted(set(a) & set(b))
+    log_ratio = np.array([np.log(np.median(b[s])) - np.log(np.median(a[s])) for s in seeds])
+    ratio = float(np.exp(log_ratio.mean()))
+    rng = np.random.default_rng(BOOTSTRAP_SEED)
+    n = len(seeds)
+    draws = np.empty(N_RESAMPLES)
+    ra = np.stack([a[s] for s in seeds])  # [n, R]
+    rb = np.stack([b[s] for s in seeds])
+    for k in range(N_RESAMPLES):
+        pick = rng.integers(n, size=n)
+        ia, ib = rng.integers(ra.shape[1], size=n), rng.integers(rb.shape[1], size=n)
+        draws[k] = np.mean(np.log(rb[pick, ib]) - np.log(ra[pick, ia]))
+    tail = (1 - CONFIDENCE) / 2
+    low, high = np.exp(np.quantile(draws, [tail, 1 - tail]))
+    return ratio, float(low), float(high), n
+
+
+def speed_verdict(low: float, high: float, n: int) -> str:
+    if n < MIN_SEEDS:
+        return f"too few seeds ({n} < {MIN_SEEDS})"
+    if low > 1:
+        return FASTER
+    if high < 1:
+        return SLOWER
+    return NO_DIFFERENCE
+
+
+def _mean(values, fmt: str) -> str:
+    """``mean ± std`` of the finite values; "–" when a record predates the figure."""
+    v = [float(x) for x in values if x is not None and math.isfinite(float(x))]
+    return mean_pm_std(v, fmt) if len(v) == len(values) and v else "–"
+
+
+def config_table(cells: pd.DataFrame, keys: list[str], target: float, equal: float) -> str:
+    rows = []
+    for key, g in cells.groupby(keys, dropna=False):
+        row = dict(zip(keys, key if isinstance(key, tuple) else (key,), strict=True))
+        row["seeds"] = len(g)
+        row["ref units"] = _mean(list(g.ref_units), ",.0f")
+        row["idle s"] = _mean(list(g.idle_s), ".1f")
+        row["wall s"] = _mean(list(g.train_s), ".1f")
+        row["CPU s"] = _mean(list(g.cpu_s), ".1f")
+        reach = [cost.cost_to_target(c, target) for c in g.curve]
+        row[f"ref units to {target:g} dB"] = (
+            "not reached" if None in reach else mean_pm_std(reach, ",.0f")
+        )
+        at = [cost.psnr_at_cost(c, equal) for c in g.curve]
+        row[f"PSNR at {equal:,.0f} units"] = (
+            "before first checkpoint" if None in at else mean_pm_std(at)
+        )
+        rows.append(row)
+    return pd.DataFrame(rows).to_markdown(index=False, disable_numparse=True)
+
+
+def speed_up_table(cells: pd.DataFrame, target: float) -> str | None:
+    rng = np.random.default_rng(BOOTSTRAP_SEED)
+    reps: dict = {}
+    for row in cells.itertuples():
+        r = target_replicates(row, target, rng)
+        if r is not None:
+            reps.setdefault((row.field, row.integrator), {})[row.seed] = r
+    rows = []
+    for same, other in (("field", "integrator"), ("integrator", "field")):
+        for value, g in cells.groupby(same):
+            names = sorted(g[other].unique())
+            for i, a_name in enumerate(names):
+                for b_name in names[i + 1 :]:
+                    ka, kb = ((value, a_name), (value, b_name))
+                    if same == "integrator":
+                        ka, kb = (a_name, value), (b_name, value)
+                    a, b = reps.get(ka, {}), reps.get(kb, {})
+                    if not set(a) & set(b):
+                        continue
+                    ratio, low, high, n = speed_up(a, b)
+                    rows.append(
+                        {
+                            same: value,
+                            "A": a_name,
+                            "B": b_name,
+                            "seeds": n,
+                            "speed-up A over B": f"{ratio:.2f}×",
+                            "95% CI": f"[{low:.2f}, {high:.2f}]",
+                            "A is": speed_verdict(low, high, n),
+                        }
+                    )
+    if not rows:
+        return None
+    t = pd.DataFrame(rows)
+    t = t.reindex(
+        columns=["field", "integrator"] + [c for c in t.columns if c not in ("field", "integrator")]
+    )
+    return t.astype(object).fillna("").to_markdown(index=False, disable_numparse=True)
+
+
+def cost_section(records: list[dict]) -> list[str]:
+    """The ``## Cost`` section's markdown lines, or none when no record carries costs."""
+    cells = cost_cells(records)
+    if cells.empty:
+        return []
+    lines = [
+        "## Cost (reference units, 95% CI)",
+        "",
+        f"Cost in reference units: training wall seconds over the time of a fixed reference "
+        f"workload (`{cost.REFERENCE_NAME}`) sampled every {cost.PROBE_INTERVAL_S:g} training "
+        "seconds beside training (rolling median of 5 samples), so load that slows both "
+        "cancels; idle s = units × the least reference time seen in the cell. Speed-up of A "
+        "over B = B's cost to the target / A's (geometric mean over seeds); 95% interval from a "
+        f"bootstrap over seeds (paired) and over each cell's timing replicates; verdicts need "
+        f"at least {MIN_SEEDS} seeds.",
+        "",
+    ]
+    swept = cells.groupby(["field", "integrator"]).n_color.nunique().max() > 1
+    keys = ["field", "integrator"] + (["n_color"] if swept else [])
+    for scene, g in cells.groupby("scene"):
+        target = psnr_target(g)
+        equal = float(min(c[-1]["ref_units"] for c in g.curve))
+        lines += [
+            f"Scene `{scene}`: target {target:g} dB (the best every cell's curve reaches), "
+            f"equal cost {equal:,.0f} units (the least any cell spent).",
+            "",
+            config_table(g, keys, target, equal),
+            "",
+        ]
+        for n_color, part in g.groupby("n_color", dropna=False) if swept else [(None, g)]:
+            t = speed_up_table(part, target)
+            if t:
+                head = f"Speed-ups to {target:g} dB" + (f", n_color={n_color}" if swept else "")
+                lines += [head + ":", "", t, ""]
+    return lines

@@ -1,0 +1,100 @@
+"""The report's cost section: costs to a target, PSNR at equal cost, speed-ups with intervals."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from nvsbench.bench import report, report_cost
+from nvsbench.bench.results import SCHEMA_VERSION, config_hash, write_json_atomic
+
+REF_S = 0.004
+
+
+def cost_record(root, field, integrator, seed, step_s, *, with_cost=True, noise=0.02, noise_seed=0):
+    """A record whose curve rises 10 → 30 dB over 100 steps of ``step_s`` seconds each, with a
+    reference sample (``REF_S`` × noise) after every 10 steps."""
+    rng = np.random.default_rng([seed, noise_seed])
+    config = {"field": {"name": field}, "integrator": {"name": integrator}, "seed": seed}
+    steps = [1, 10, 30, 100]
+    samples = [
+        [k * step_s, REF_S * float(np.exp(noise * rng.standard_normal())), REF_S]
+        for k in range(10, 101, 10)
+    ]
+    times = [s * step_s for s in steps]
+    units = report_cost.cost.ref_units_at(times, [s[0] for s in samples], [s[1] for s in samples])
+    curve = [
+        {"step": s, "train_s": t, "psnr": 10 + 20 * s / 100}
+        | ({"ref_units": float(u), "idle_s": float(u) * REF_S, "cpu_s": t} if with_cost else {})
+        for s, t, u in zip(steps, times, units, strict=True)
+    ]
+    rec = {
+        "schema_version": SCHEMA_VERSION,
+        "cell": f"{field}-{integrator}-s{seed}",
+        "scene": "toy",
+        "field": field,
+        "integrator": integrator,
+        "budget": "smoke",
+        "seed": seed,
+        "config": config,
+        "config_hash": config_hash(config),
+        "status": "ok",
+        "timing": {"train_s": times[-1], "render_s_per_image": 0.01, "cpu_s": times[-1]},
+        "metrics": {"psnr": 30.0, "ssim": 0.9},
+        "eval_counts": {"color_evals_per_ray": 16, "density_evals_per_ray": 16},
+        "git": {"commit": "0" * 40, "dirty": False},
+        "machine": {"device": "cpu"},
+        "protocol": {"name": "nvsbench-white-uint8-v1"},
+        "versions": {"torch": "x"},
+        "curve": curve,
+    }
+    if with_cost:
+        rec["cost"] = {"samples": samples, "ref_units": float(units[-1])}
+    write_json_atomic(root / "toy" / rec["cell"] / "result.json", rec)
+
+
+def section(results, tmp_path) -> str:
+    out, _, _ = report.write_report(results, tmp_path / "r.md")
+    text = out.read_text()
+    assert ("## Cost" in text) == (text.count("## Cost") == 1)
+    return text[text.index("## Cost") :] if "## Cost" in text else ""
+
+
+def test_a_twice_faster_integrator_is_called_faster_with_enough_seeds(tmp_path):
+    results = tmp_path / "results"
+    for seed in range(4):
+        cost_record(results, "nerf", "quick", seed, step_s=0.01)
+        cost_record(results, "nerf", "slow", seed, step_s=0.02)
+    text = section(results, tmp_path)
+    assert "target 30 dB" in text
+    row = next(line for line in text.splitlines() if "| quick" in line and "| slow" in line)
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    ratio = float(cells[cells.index("4") + 1].rstrip("×"))
+    low, high = (float(v) for v in cells[cells.index("4") + 2].strip("[]").split(","))
+    assert abs(ratio - 2.0) < 0.05 and low < 2.0 < high and low > 1.8 and high < 2.2
+    assert cells[-1] == "faster"
+    # the cost to the target, in units: 100 steps x 0.01 s / 0.004 s = 250 for 'quick'
+    quick = next(line for line in text.splitlines() if line.startswith("| nerf    | quick"))
+    assert "250" in quick
+
+
+def test_equal_speeds_are_no_significant_difference(tmp_path):
+    results = tmp_path / "results"
+    for seed in range(4):
+        cost_record(results, "nerf", "a", seed, step_s=0.01, noise=0.05)
+        cost_record(results, "nerf", "b", seed, step_s=0.01, noise=0.05, noise_seed=1)
+    text = section(results, tmp_path)
+    assert "no significant difference" in text
+
+
+def test_one_seed_says_too_few(tmp_path):
+    results = tmp_path / "results"
+    cost_record(results, "nerf", "quick", 0, step_s=0.01)
+    cost_record(results, "nerf", "slow", 0, step_s=0.02)
+    text = section(results, tmp_path)
+    assert f"too few seeds (1 < {report_cost.MIN_SEEDS})" in text
+
+
+def test_records_without_costs_get_no_cost_section(tmp_path):
+    results = tmp_path / "results"
+    cost_record(results, "nerf", "quick", 0, step_s=0.01, with_cost=False)
+    assert section(results, tmp_path) == ""

@@ -5,7 +5,7 @@ workload* (a matmul and a gather / scatter on fixed inputs, a few ms) is timed i
 training, off the training clock; a stretch of training that took ``dt`` wall seconds while the
 reference took ``r`` seconds costs ``dt / r`` *reference units*. Load that slows the step and the
 reference alike cancels in the ratio; a slower step does not. *Idle seconds* = reference units ×
-the reference's time on an idle machine (the least reference time observed), a figure in seconds
+the reference's time on an idle machine (its least CPU time per thread), a figure in seconds
 comparable across cells and loads (docs/design.md §10).
 
 Everything below :class:`ReferenceProbe` is a pure function on timings, so a record's raw
@@ -148,12 +148,16 @@ def ref_units_at(times, samples_t, samples_r, half_window: int = HALF_WINDOW) ->
     return out
 
 
-def idle_reference_s(samples_r) -> float:
-    """The reference's time on an idle machine, estimated as the least time observed."""
-    r = np.asarray(samples_r, dtype=float)
-    if r.size == 0:
-        raise ValueError("no reference samples")
-    return float(np.min(r))
+def idle_reference_s(samples_cpu, threads: int = 1) -> float:
+    """The reference's wall time on an idle machine, estimated from its CPU time: the least
+    process CPU seconds of a sample over the threads it ran on. On an idle machine a sample's
+    CPU time per thread is its wall time; time-slicing with other processes (a shared core)
+    stretches the wall time, not the CPU time, so this holds under such load where the least
+    wall time would not (docs/design.md §10)."""
+    c = np.asarray(samples_cpu, dtype=float)
+    if c.size == 0 or threads < 1:
+        raise ValueError(f"need reference CPU samples and threads >= 1, got {c.size}, {threads}")
+    return float(np.min(c)) / threads
 
 
 @dataclass
@@ -166,16 +170,19 @@ class CellCost:
     median_reference_s: float
 
 
-def cell_cost(times, samples: list[list[float]], calibration: list[list[float]]) -> CellCost:
+def cell_cost(
+    times, samples: list[list[float]], calibration: list[list[float]], threads: int = 1
+) -> CellCost:
     """Reference units and idle seconds at ``times`` from a run's raw reference samples
     (``[train_s, wall_s, cpu_s]`` rows) and its calibration samples (``[wall_s, cpu_s]``, taken
-    before training; they set the idle estimate, never the local unit)."""
+    before training; they join the idle estimate, never the local unit), the reference having
+    run at ``threads`` torch threads."""
     if not samples:
         raise ValueError("no interleaved reference samples")
     st = [s[0] for s in samples]
     sr = [s[1] for s in samples]
     units = ref_units_at(times, st, sr)
-    idle = idle_reference_s(sr + [c[0] for c in calibration])
+    idle = idle_reference_s([s[2] for s in samples] + [c[1] for c in calibration], threads)
     return CellCost(units.tolist(), (units * idle).tolist(), idle, float(np.median(np.asarray(sr))))
 
 

@@ -103,15 +103,20 @@ def planned_steps(cfg: DictConfig) -> tuple[int, dict | None]:
 
 
 def wall_time_steps(cfg: DictConfig) -> tuple[int, dict]:
-    """Steps that make this cell train for about ``budget.wall_s`` seconds, and their source.
+    """Steps that make this cell train for about ``budget.wall_s`` idle seconds, and their
+    source.
 
     Equal wall time with each method's whole schedule (learning-rate decay, upsampling,
     pruning: all fractions of the step count) needs the step count up front, so it is scaled
-    from the same cell's measured run at the reference budget: steps = round(ref_steps ·
-    wall_s / ref_train_s). The reference is the ok record under ``budget.calibrate_from``
-    whose scene, field, integrator, seed and device equal this cell's and whose budget is
-    ``budget.reference``; its training time must come from the same machine and launcher
-    settings. The cell's own train_s is recorded as measured, so any drift shows.
+    from the same cell's measured run at the reference budget. The reference is the ok record
+    under ``budget.calibrate_from`` whose scene, field, integrator, seed and device equal this
+    cell's and whose budget is ``budget.reference``. Its cost in reference units
+    (:mod:`nvsbench.bench.cost`) does not move with the load it ran under, so: target units =
+    wall_s / idle reference seconds (the median over that folder's records at the same thread
+    count, one constant for every cell), steps = round(ref_steps · target / ref_units). A
+    reference record from before the cost model has only wall seconds: steps = round(ref_steps
+    · wall_s / ref_train_s), with a warning that they carry the load of that run. The cell's
+    own train_s and cost are recorded as measured, so any drift shows.
     """
     b = cfg.budget
     root = Path(str(b.get("calibrate_from") or ""))
@@ -137,14 +142,45 @@ def wall_time_steps(cfg: DictConfig) -> tuple[int, dict]:
             and c["device"] == device
         ):
             ref_steps, ref_s = int(rec["train"]["steps_done"]), float(rec["timing"]["train_s"])
-            steps = max(1, round(ref_steps * float(b.wall_s) / ref_s))
-            return steps, {"record": rec["cell"], "steps": ref_steps, "train_s": ref_s}
+            source = {"record": rec["cell"], "steps": ref_steps, "train_s": ref_s}
+            units = (rec.get("cost") or {}).get("ref_units")
+            if not units or rec["cost"].get("reference") != cost.REFERENCE_NAME:
+                print(
+                    f"[nvs-bench] warning: budget.wall_s: reference record {rec['cell']} has no "
+                    f"cost in {cost.REFERENCE_NAME} units (older record); scaling steps from "
+                    "its wall seconds, which carry the load it ran under",
+                    file=sys.stderr,
+                )
+                return max(1, round(ref_steps * float(b.wall_s) / ref_s)), source
+            idle = idle_reference_seconds(records, device, rec["cost"]["threads"])
+            target = float(b.wall_s) / idle
+            steps = cost.equal_cost_steps(ref_steps, float(units), target)
+            return steps, {
+                **source,
+                "ref_units": float(units),
+                "target_units": target,
+                "idle_reference_s": idle,
+            }
     raise ValueError(
         f"budget.wall_s: no ok record of {cfg.field.name} x {cfg.integrator.name} "
         f"(n_color={cfg.integrator.get('n_color')}, seed={cfg.seed}, {device}) at budget "
         f"{ref_budget!r} under {root}/{cfg.scene.name}: run that sweep first (its "
         f"results_dir must be budget.calibrate_from) or set budget.steps=N"
     )
+
+
+def idle_reference_seconds(records: list[R.Record], device: str, threads: int) -> float:
+    """Seconds per reference unit on an idle machine, one constant for a calibration folder:
+    the median of its ok records' ``cost.idle_reference_s`` on ``device`` at ``threads``."""
+    idle = [
+        r["cost"]["idle_reference_s"]
+        for r in records
+        if r["status"] == R.STATUS_OK
+        and (r.get("cost") or {}).get("reference") == cost.REFERENCE_NAME
+        and r["cost"].get("threads") == threads
+        and r["config"].get("device") == device
+    ]
+    return float(np.median(idle))
 
 
 def identity_config(cfg: DictConfig, device: str) -> dict:
@@ -397,7 +433,7 @@ def train(cell: Cell, field_module, integrator, data: CellData):
     if calibration is not None:
         info["calibrated_from"] = calibration
     times = [t for _, t, _ in tr.curve] + [tr.train_s]
-    cc = cost.cell_cost(times, tr.reference, tr.calibration)
+    cc = cost.cell_cost(times, tr.reference, tr.calibration, torch.get_num_threads())
     curve: list[R.CurvePoint] = [
         {"step": step, "train_s": train_s, "psnr": value, **clocks, "ref_units": u, "idle_s": i}
         for (step, train_s, value), clocks, u, i in zip(

@@ -108,7 +108,10 @@ def test_record_carries_cpu_time_load_and_the_reference_cost(sweep_dir):
         assert c["samples"][-1][0] == pytest.approx(t["train_s"])
         # the normalisation is recomputable from the raw samples
         again = cost.cell_cost(
-            [p["train_s"] for p in r["curve"]] + [t["train_s"]], c["samples"], c["calibration"]
+            [p["train_s"] for p in r["curve"]] + [t["train_s"]],
+            c["samples"],
+            c["calibration"],
+            c["threads"],
         )
         assert again.ref_units[-1] == pytest.approx(c["ref_units"])
         assert again.idle_s[-1] == pytest.approx(c["idle_s"])
@@ -250,12 +253,8 @@ def test_joblib_parallel_launcher_splits_threads_and_reports_its_failed_cell(tmp
     assert all(r["machine"]["torch_threads"] == max(1, (os.cpu_count() or 1) // 2) for r in recs)
 
 
-def test_equal_wall_time_budget_scales_steps_from_the_reference_record(tmp_path):
-    ref_dir, wall_dir = tmp_path / "ref", tmp_path / "wall"
-    nvs_bench(ref_dir, FIELD, "integrator=quadrature")
-    (ref,) = records(ref_dir)
-    wall_s = 0.5
-    expected = max(1, round(15 * wall_s / ref["timing"]["train_s"]))
+def equal_time_cell(calibrate_from: Path, out: Path, integrator: str, wall_s: float):
+    """Run one budget=equal_time cell calibrated from ``calibrate_from``'s smoke records."""
     tiny = [o for o in TINY if not o.startswith("budget")]
     cmd = [
         sys.executable,
@@ -263,30 +262,85 @@ def test_equal_wall_time_budget_scales_steps_from_the_reference_record(tmp_path)
         "nvsbench.bench.run",
         *tiny,
         FIELD,
-        "integrator=quadrature",
+        f"integrator={integrator}",
         "budget=equal_time",
         "budget.reference=smoke",
         f"budget.wall_s={wall_s}",
-        f"budget.calibrate_from={ref_dir / 'results'}",
+        f"budget.calibrate_from={calibrate_from}",
         "budget.test_views=1",
-        f"results_dir={wall_dir / 'results'}",
+        f"results_dir={out / 'results'}",
         f"cache_dir={_CACHE['dir']}",
     ]
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+
+
+def busy_copy(rec: dict, root: Path, slow_down: float, keep_cost: bool = True) -> None:
+    """``rec`` as if its run had shared its core: every wall time (training and reference)
+    stretched by ``slow_down``, CPU times unchanged; or, without ``keep_cost``, as written
+    before the cost model."""
+    rec = json.loads(json.dumps({k: v for k, v in rec.items() if k != "_dir"}))
+    rec["timing"]["train_s"] *= slow_down
+    if keep_cost:
+        c = rec["cost"]
+        c["samples"] = [[t * slow_down, w * slow_down, cpu] for t, w, cpu in c["samples"]]
+        c["calibration"] = [[w * slow_down, cpu] for w, cpu in c["calibration"]]
+        # the record's costs as that run would have computed them from its own samples
+        from nvsbench.bench import cost
+
+        cc = cost.cell_cost(
+            [rec["timing"]["train_s"]], c["samples"], c["calibration"], c["threads"]
+        )
+        c["ref_units"], c["idle_reference_s"] = cc.ref_units[-1], cc.idle_reference_s
+    else:
+        del rec["cost"]
+    path = root / rec["scene"] / rec["cell"] / "result.json"
+    path.parent.mkdir(parents=True)
+    path.write_text(json.dumps(rec))
+
+
+def test_equal_wall_time_budget_scales_steps_from_the_reference_cost(tmp_path):
+    from nvsbench.bench import cost
+
+    ref_dir = tmp_path / "ref"
+    nvs_bench(ref_dir, FIELD, "integrator=quadrature")
+    (ref,) = records(ref_dir)
+    wall_s = 0.5
+    c = ref["cost"]
+    target = wall_s / c["idle_reference_s"]
+    expected = cost.equal_cost_steps(15, c["ref_units"], target)
+    proc = equal_time_cell(ref_dir / "results", tmp_path / "wall", "quadrature", wall_s)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    (rec,) = records(wall_dir)
+    (rec,) = records(tmp_path / "wall")
     assert rec["status"] == "ok" and rec["budget"] == "equal_time"
     assert rec["train"]["steps"] == expected == rec["config"]["train_steps"]
     assert rec["train"]["calibrated_from"] == {
         "record": ref["cell"],
         "steps": 15,
         "train_s": ref["timing"]["train_s"],
+        "ref_units": c["ref_units"],
+        "target_units": pytest.approx(target),
+        "idle_reference_s": c["idle_reference_s"],
     }
+    # the same reference run on a busy machine (wall x 3, shared core) gives the same steps,
+    # where scaling by its wall seconds would give a third of them
+    busy = tmp_path / "busy" / "results"
+    busy_copy(ref, busy, 3.0)
+    proc = equal_time_cell(busy, tmp_path / "wall_busy", "quadrature", wall_s)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    (rec_busy,) = records(tmp_path / "wall_busy")
+    assert rec_busy["train"]["steps"] == expected
+    assert rec_busy["train"]["calibrated_from"]["ref_units"] == pytest.approx(c["ref_units"])
+    # a reference record from before the cost model: its wall seconds, with a warning
+    old = tmp_path / "old" / "results"
+    busy_copy(ref, old, 1.0, keep_cost=False)
+    proc = equal_time_cell(old, tmp_path / "wall_old", "quadrature", wall_s)
+    assert proc.returncode == 0 and "warning: budget.wall_s" in proc.stderr, proc.stderr[-3000:]
+    (rec_old,) = records(tmp_path / "wall_old")
+    assert rec_old["train"]["steps"] == max(1, round(15 * wall_s / ref["timing"]["train_s"]))
     # a cell with no reference record fails with the fix in its error; the sweep goes on
-    cmd[cmd.index("integrator=quadrature")] = "integrator=ours_unbiased"
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    proc = equal_time_cell(ref_dir / "results", tmp_path / "wall", "ours_unbiased", wall_s)
     assert proc.returncode == 1 and "run that sweep first" in proc.stderr, proc.stderr[-3000:]
-    failed = [r for r in records(wall_dir) if r["integrator"] == "ours_unbiased"]
+    failed = [r for r in records(tmp_path / "wall") if r["integrator"] == "ours_unbiased"]
     assert failed[0]["status"] == "failed" and "run that sweep first" in failed[0]["error"]
 
 

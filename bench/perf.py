@@ -20,11 +20,13 @@ import torch
 from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
+from nvsbench.bench import cost
 from nvsbench.bench.compile import compile_for_training
 from nvsbench.bench.data import rays_from_images
 from nvsbench.bench.evaluate import render_batch
 from nvsbench.bench.run import PeakMemory, resolve_device
 from nvsbench.bench.train import make_optimizer, step_loss
+from nvsbench.bench.verdicts import compare
 from nvsbench.configs import CONFIG_DIR
 from nvsbench.scenes.cameras import generate_rays, ray_aabb
 
@@ -44,6 +46,8 @@ PERF_FORMATS = {
     "color_evals_per_ray": ".1f",
     "achieved_gflops": ".2f",
     "frac_of_matmul_peak": ".4f",
+    "step_ref_units": ".2f",
+    "step_idle_ms": ",.1f",
 }
 
 
@@ -240,11 +244,15 @@ def measure_static(cell, dataset, *, device, render: bool = True) -> dict:
 
 
 def measure_cells(
-    cells, dataset, *, steps, repeats, device, peak_gflops, render: bool = True
+    cells, dataset, *, steps, repeats, device, peak_gflops, render: bool = True, probe=None
 ) -> list[dict]:
     """Time every prepared cell: ``repeats`` rounds, each timing ``steps`` steps of every cell
     in turn (interleaved, so load from other processes hits all cells alike); a cell's step
-    time is the median of its rounds. One failing cell is reported, not fatal."""
+    time is the median of its rounds. With ``probe`` (:class:`~nvsbench.bench.cost.
+    ReferenceProbe`) the reference workload is timed right after each cell's steps, and each
+    round's step is also expressed in reference units (``step_ref_units``: the mean over
+    rounds, with a 95 % bootstrap interval, and ``step_idle_ms`` in idle milliseconds). One
+    failing cell is reported, not fatal."""
     rows, live = [], []
     for c in cells:
         if "error" in c:  # it failed to prepare: keep that error
@@ -261,6 +269,8 @@ def measure_cells(
                 continue
             try:
                 c["times"].append(time_steps(c["step"], steps, device))
+                if probe is not None:
+                    c.setdefault("refs", []).append(probe.sample())
             except Exception as e:
                 c["error"] = f"{type(e).__name__}: {e}"
     # FLOPs are the same computation compiled or not; the flop counter sees only eager ops, so
@@ -303,9 +313,29 @@ def measure_cells(
                 "step_gflop": st["flops"] / 1e9,
                 "achieved_gflops": gflops,
                 "frac_of_matmul_peak": gflops / peak_gflops,
+                **reference_columns(c["times"], c.get("refs")),
             }
         )
     return rows
+
+
+def reference_columns(
+    times: list[float], refs: list[tuple[float, float]] | None, threads: int | None = None
+) -> dict:
+    """A cell's step in reference units (bench.cost): per round, step seconds over the
+    reference seconds sampled right after it; the mean over rounds, its 95 % bootstrap
+    interval (``verdicts.compare`` against zero) and idle ms (units × the least reference CPU
+    time per thread seen, at ``threads``, default torch's). Empty without reference samples."""
+    if not refs:
+        return {}
+    units = np.array([t / r[0] for t, r in zip(times, refs, strict=True)])
+    ci = compare(units, np.zeros_like(units))
+    idle = cost.idle_reference_s([r[1] for r in refs], threads or torch.get_num_threads())
+    return {
+        "step_ref_units": ci.mean,
+        "step_ref_units_ci": f"[{ci.low:.3g}, {ci.high:.3g}]",
+        "step_idle_ms": 1000 * ci.mean * idle,
+    }
 
 
 def add_step_ratio(df: pd.DataFrame, baseline: str) -> pd.DataFrame:
@@ -379,6 +409,20 @@ def main(argv=None) -> int:
         help="torch.compile the fields (bench.compile) before timing; both: each cell twice",
     )
     ap.add_argument("--no-render", action="store_true", help="skip the full-view render timings")
+    ap.add_argument(
+        "--no-reference",
+        action="store_true",
+        help="skip the reference workload after each cell's round (bench.cost): no "
+        "step_ref_units / step_idle_ms columns",
+    )
+    ap.add_argument(
+        "--ab",
+        default=None,
+        metavar="REV",
+        help="A/B instead of the tables: time the working tree against git revision REV "
+        "(the first --fields / --integrators cell), interleaved rounds, paired ratio in "
+        "reference units with its 95%% CI (bench/perf_ab.py)",
+    )
     ap.add_argument("--device", default="auto")
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--cache-dir", default=".cache/datasets")
@@ -397,6 +441,10 @@ def main(argv=None) -> int:
     device = resolve_device(a.device)
     if a.threads:
         torch.set_num_threads(a.threads)
+    if a.ab:
+        from nvsbench.bench.perf_ab import run_ab
+
+        return run_ab(a, device)
     from nvsbench.scenes.generate import load_scene
 
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
@@ -444,6 +492,7 @@ def main(argv=None) -> int:
         device=device,
         peak_gflops=peak,
         render=not a.no_render,
+        probe=None if a.no_reference else cost.ReferenceProbe(device),
     )
     # The matmul peak again after the cells: load from other processes shows as a change.
     peak_after = matmul_gflops(device=device)
@@ -468,6 +517,9 @@ def main(argv=None) -> int:
             "color_evals_per_ray",
             "achieved_gflops",
             "frac_of_matmul_peak",
+            "step_ref_units",
+            "step_ref_units_ci",
+            "step_idle_ms",
             "error",
         ]
         if c in df
@@ -481,7 +533,11 @@ def main(argv=None) -> int:
         f"(after 2 untimed steps); `step_vs_{a.baseline}` divides it by the same field's "
         f"{a.baseline} step from the same rounds. Render ms for one full view (rays missing "
         "the scene box are not rendered); achieved GFLOP/s = FLOPs of one training step "
-        "(torch flop counter: matmuls, forward + backward) / step time. "
+        "(torch flop counter: matmuls, forward + backward) / step time. `step_ref_units`: "
+        f"each round's step over the reference workload (`{cost.REFERENCE_NAME}`) timed "
+        "right after it, mean over rounds with its 95% bootstrap CI; `step_idle_ms` = "
+        "units × the reference's least CPU time per thread (a figure that load sharing the "
+        "cores does not move, docs/design.md §10). "
         + state_note(a.warmup_steps, a.warmup_budget)
         + (f" Overrides: `{' '.join(a.set)}`." if a.set else "")
         + "\n\n"

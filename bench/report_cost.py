@@ -49,7 +49,7 @@ def cost_cells(records: list[dict]) -> pd.DataFrame:
                 "idle_s": c.get("idle_s", np.nan),
                 "train_s": timing.get("train_s", np.nan),
                 "cpu_s": timing.get("cpu_s", np.nan),
-                "load": timing.get("load_end", np.nan),
+                "load": timing.get("load_end"),
             }
         )
     return pd.DataFrame(rows)
@@ -117,6 +117,7 @@ def config_table(cells: pd.DataFrame, keys: list[str], target: float, equal: flo
         row["idle s"] = _mean(list(g.idle_s), ".1f")
         row["wall s"] = _mean(list(g.train_s), ".1f")
         row["CPU s"] = _mean(list(g.cpu_s), ".1f")
+        row["load"] = _mean(list(g.load), ".1f")
         reach = [cost.cost_to_target(c, target) for c in g.curve]
         row[f"ref units to {target:g} dB"] = (
             "not reached" if None in reach else mean_pm_std(reach, ",.0f")
@@ -180,7 +181,8 @@ def cost_section(records: list[dict]) -> list[str]:
         f"Cost in reference units: training wall seconds over the time of a fixed reference "
         f"workload (`{cost.REFERENCE_NAME}`) sampled every {cost.PROBE_INTERVAL_S:g} training "
         "seconds beside training (rolling median of 5 samples), so load that slows both "
-        "cancels; idle s = units × the least reference time seen in the cell. Speed-up of A "
+        "cancels; idle s = units × the reference's least CPU time per thread in the cell; "
+        "load: the 1-minute load average when training ended. Speed-up of A "
         "over B = B's cost to the target / A's (geometric mean over seeds); 95% interval from a "
         f"bootstrap over seeds (paired) and over each cell's timing replicates; verdicts need "
         f"at least {MIN_SEEDS} seeds.",

@@ -5,7 +5,7 @@ workload* (a matmul and a gather / scatter on fixed inputs, a few ms) is timed i
 training, off the training clock; a stretch of training that took ``dt`` wall seconds while the
 reference took ``r`` seconds costs ``dt / r`` *reference units*. Load that slows the step and the
 reference alike cancels in the ratio; a slower step does not. *Idle seconds* = reference units ×
-the reference's time on an idle machine (its least CPU time per thread), a figure in seconds
+the reference's time on an idle machine (its median CPU time per thread), a figure in seconds
 comparable across cells and loads (docs/design.md §10).
 
 Everything below :class:`ReferenceProbe` is a pure function on timings, so a record's raw
@@ -149,15 +149,16 @@ def ref_units_at(times, samples_t, samples_r, half_window: int = HALF_WINDOW) ->
 
 
 def idle_reference_s(samples_cpu, threads: int = 1) -> float:
-    """The reference's wall time on an idle machine, estimated from its CPU time: the least
+    """The reference's wall time on an idle machine, estimated from its CPU time: the median
     process CPU seconds of a sample over the threads it ran on. On an idle machine a sample's
-    CPU time per thread is its wall time; time-slicing with other processes (a shared core)
-    stretches the wall time, not the CPU time, so this holds under such load where the least
-    wall time would not (docs/design.md §10)."""
+    CPU time per thread is its wall time (measured: 6.95 vs 7.03 ms); time-slicing with other
+    processes (a shared core) stretches the wall time, much less the CPU time, so this holds
+    under such load where the wall time would not. The least CPU time is steadier under load
+    but about a third below the idle wall time (docs/design.md §10)."""
     c = np.asarray(samples_cpu, dtype=float)
     if c.size == 0 or threads < 1:
         raise ValueError(f"need reference CPU samples and threads >= 1, got {c.size}, {threads}")
-    return float(np.min(c)) / threads
+    return float(np.median(c)) / threads
 
 
 @dataclass

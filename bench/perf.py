@@ -324,8 +324,8 @@ def reference_columns(
 ) -> dict:
     """A cell's step in reference units (bench.cost): per round, step seconds over the
     reference seconds sampled right after it; the mean over rounds, its 95 % bootstrap
-    interval (``verdicts.compare`` against zero) and idle ms (units × the least reference CPU
-    time per thread seen, at ``threads``, default torch's). Empty without reference samples."""
+    interval (``verdicts.compare`` against zero) and idle ms (units × the median reference CPU
+    time per thread, at ``threads``, default torch's). Empty without reference samples."""
     if not refs:
         return {}
     units = np.array([t / r[0] for t, r in zip(times, refs, strict=True)])
@@ -536,7 +536,7 @@ def main(argv=None) -> int:
         "(torch flop counter: matmuls, forward + backward) / step time. `step_ref_units`: "
         f"each round's step over the reference workload (`{cost.REFERENCE_NAME}`) timed "
         "right after it, mean over rounds with its 95% bootstrap CI; `step_idle_ms` = "
-        "units × the reference's least CPU time per thread (a figure that load sharing the "
+        "units × the reference's median CPU time per thread (a figure that load sharing the "
         "cores does not move, docs/design.md §10). "
         + state_note(a.warmup_steps, a.warmup_budget)
         + (f" Overrides: `{' '.join(a.set)}`." if a.set else "")

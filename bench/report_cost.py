@@ -181,7 +181,7 @@ def cost_section(records: list[dict]) -> list[str]:
         f"Cost in reference units: training wall seconds over the time of a fixed reference "
         f"workload (`{cost.REFERENCE_NAME}`) sampled every {cost.PROBE_INTERVAL_S:g} training "
         "seconds beside training (rolling median of 5 samples), so load that slows both "
-        "cancels; idle s = units × the reference's least CPU time per thread in the cell; "
+        "cancels; idle s = units × the reference's median CPU time per thread in the cell; "
         "load: the 1-minute load average when training ended. Speed-up of A "
         "over B = B's cost to the target / A's (geometric mean over seeds); 95% interval from a "
         f"bootstrap over seeds (paired) and over each cell's timing replicates; verdicts need "

@@ -98,7 +98,7 @@ class Cost(TypedDict, total=False):
     interval_s: float  # training seconds between interleaved samples
     samples: list[list[float]]  # [train_s, wall_s, cpu_s] per interleaved reference sample
     calibration: list[list[float]]  # [wall_s, cpu_s] per sample before training
-    idle_reference_s: float  # the idle machine's reference seconds: least CPU s per thread
+    idle_reference_s: float  # the idle machine's reference seconds: median CPU s per thread
     median_reference_s: float
     ref_units: float  # the whole training run's cost in reference units
     idle_s: float  # ref_units × idle_reference_s

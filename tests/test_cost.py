@@ -74,14 +74,14 @@ def test_cumulative_cost_at_checkpoints_is_piecewise_exact():
     np.testing.assert_allclose(got, [0.0, 1.0, 2.0, 3.0])
 
 
-def test_cell_cost_takes_the_idle_reference_from_the_least_cpu_time_per_thread():
+def test_cell_cost_takes_the_idle_reference_from_the_median_cpu_time_per_thread():
     # a shared core: each 0.25 s of reference CPU took 0.5 s of wall time
-    samples = [[1.0, 0.5, 0.25], [2.0, 0.5, 0.3]]
+    samples = [[1.0, 0.5, 0.25], [2.0, 0.5, 0.2]]
     cc = cost.cell_cost([1.0, 2.0], samples, calibration=[[0.4, 0.3]])
     assert cc.idle_reference_s == 0.25 and cc.median_reference_s == 0.5
     np.testing.assert_allclose(cc.ref_units, [2.0, 4.0])
     np.testing.assert_allclose(cc.idle_s, [0.5, 1.0])  # what the run would take idle
-    two = cost.cell_cost([2.0], samples, calibration=[[0.4, 0.3]], threads=2)
+    two = cost.cell_cost([2.0], samples, calibration=[[0.4, 0.3]], threads=2)  # median 0.25
     assert two.idle_reference_s == 0.125
     with pytest.raises(ValueError, match="threads"):
         cost.idle_reference_s([0.1], threads=0)

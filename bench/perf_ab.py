@@ -25,6 +25,10 @@ import torch
 from nvsbench.bench import cost
 from nvsbench.bench.verdicts import MIN_PAIRS, compare
 
+# Reference samples before and after each side's round (their median sets the round's unit):
+# one sample is a few ms against a round of seconds, and one scheduler slice can double it.
+REF_SAMPLES = 5
+
 # The worker: imports whichever nvsbench comes first on its path, prepares one cell with that
 # code's nvs-perf helpers, then times `steps` steps per line read ("time") until "quit".
 WORKER = r"""
@@ -78,13 +82,13 @@ class Side:
         return json.loads(line)
 
     def round(self, probe: cost.ReferenceProbe) -> None:
-        before = probe.sample()[0]
+        refs = [probe.sample()[0] for _ in range(REF_SAMPLES)]
         self.proc.stdin.write("time\n")
         self.proc.stdin.flush()
         s = float(self.read()["s"])
-        after = probe.sample()[0]
+        refs += [probe.sample()[0] for _ in range(REF_SAMPLES)]
         self.step_s.append(s)
-        self.units.append(s / (0.5 * (before + after)))
+        self.units.append(s / float(np.median(refs)))
 
     def close(self) -> None:
         if self.proc.poll() is None:
@@ -183,6 +187,7 @@ def run_ab(a, device: str) -> int:
             )
     wt, rev = sides
     v = ab_verdict(wt.units, rev.units)
+    w = ab_verdict(wt.step_s, rev.step_s)  # the same rounds paired on wall seconds alone
     print(
         f"[nvs-perf ab] {field} x {integ} on {a.scene}, {threads} threads, {a.repeats} "
         f"alternating rounds of {a.steps} steps\n"
@@ -191,6 +196,8 @@ def run_ab(a, device: str) -> int:
         f"  {a.ab}: {1000 * float(np.median(rev.step_s)):.1f} ms/step, "
         f"{np.mean(rev.units):.2f} ref units/step\n"
         f"  {a.ab} / working tree = {v['ratio']:.3f} [{v['low']:.3f}, {v['high']:.3f}] "
-        f"(95% CI, {v['n']} paired rounds); working tree: {v['verdict']}"
+        f"(95% CI, {v['n']} paired rounds); working tree: {v['verdict']}\n"
+        f"  on wall seconds alone (same rounds): {w['ratio']:.3f} [{w['low']:.3f}, "
+        f"{w['high']:.3f}]; working tree: {w['verdict']}"
     )
     return 0

@@ -19,6 +19,7 @@ import pandas as pd
 
 from nvsbench.bench import published
 from nvsbench.bench import verdicts as V
+from nvsbench.bench.report_cost import cost_section
 from nvsbench.bench.results import STATUS_OK, find_records
 
 # Published numbers, for context only: their scenes, resolutions and budgets differ from ours.
@@ -762,6 +763,7 @@ def write_report(
         lines += _failed_lines(df)
         lines += _seed_study_lines(df)
     lines += _extra_lines(extra_sections)
+    lines += cost_section(records)  # bench/report_cost.py: cost in reference units, speed-ups
     lines += published.published_section(df, records)  # per-scene papers' numbers, Kendall tau
     lines += _papers_lines()
     lines += _invalid_lines(problems)

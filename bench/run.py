@@ -26,14 +26,14 @@ import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
-from nvsbench.bench import catalog, claims, sweep  # catalog: ${every:GROUP}
+from nvsbench.bench import catalog, claims, cost, sweep  # catalog: ${every:GROUP}
 from nvsbench.bench import results as R
 from nvsbench.bench.config_schema import ConfigError, check_bench
 from nvsbench.bench.data import RayBatch, rays_from_images
 from nvsbench.bench.entry import hydra_preflight
 from nvsbench.bench.evaluate import checkpoint_steps, curve_pixels, evaluate_views, pixel_psnr
 from nvsbench.bench.sweep import FAILED, SKIPPED, Outcome, first_line
-from nvsbench.bench.train import TrainingDiverged, train_field
+from nvsbench.bench.train import TrainingDiverged, step_flops, train_field
 from nvsbench.configs import CONFIG_DIR as CONFIG_ROOT
 from nvsbench.scenes import suite  # suite hook: ${nerf_synthetic_scenes:ROOT}, location_free
 
@@ -107,15 +107,20 @@ def planned_steps(cfg: DictConfig) -> tuple[int, dict | None]:
 
 
 def wall_time_steps(cfg: DictConfig) -> tuple[int, dict]:
-    """Steps that make this cell train for about ``budget.wall_s`` seconds, and their source.
+    """Steps that make this cell train for about ``budget.wall_s`` idle seconds, and their
+    source.
 
     Equal wall time with each method's whole schedule (learning-rate decay, upsampling,
     pruning: all fractions of the step count) needs the step count up front, so it is scaled
-    from the same cell's measured run at the reference budget: steps = round(ref_steps ·
-    wall_s / ref_train_s). The reference is the ok record under ``budget.calibrate_from``
-    whose scene, field, integrator, seed and device equal this cell's and whose budget is
-    ``budget.reference``; its training time must come from the same machine and launcher
-    settings. The cell's own train_s is recorded as measured, so any drift shows.
+    from the same cell's measured run at the reference budget. The reference is the ok record
+    under ``budget.calibrate_from`` whose scene, field, integrator, seed and device equal this
+    cell's and whose budget is ``budget.reference``. Its cost in reference units
+    (:mod:`nvsbench.bench.cost`) does not move with the load it ran under, so: target units =
+    wall_s / idle reference seconds (the median over that folder's records at the same thread
+    count, one constant for every cell), steps = round(ref_steps · target / ref_units). A
+    reference record from before the cost model has only wall seconds: steps = round(ref_steps
+    · wall_s / ref_train_s), with a warning that they carry the load of that run. The cell's
+    own train_s and cost are recorded as measured, so any drift shows.
     """
     b = cfg.budget
     root = Path(str(b.get("calibrate_from") or ""))
@@ -141,14 +146,45 @@ def wall_time_steps(cfg: DictConfig) -> tuple[int, dict]:
             and c["device"] == device
         ):
             ref_steps, ref_s = int(rec["train"]["steps_done"]), float(rec["timing"]["train_s"])
-            steps = max(1, round(ref_steps * float(b.wall_s) / ref_s))
-            return steps, {"record": rec["cell"], "steps": ref_steps, "train_s": ref_s}
+            source = {"record": rec["cell"], "steps": ref_steps, "train_s": ref_s}
+            units = (rec.get("cost") or {}).get("ref_units")
+            if not units or rec["cost"].get("reference") != cost.REFERENCE_NAME:
+                print(
+                    f"[nvs-bench] warning: budget.wall_s: reference record {rec['cell']} has no "
+                    f"cost in {cost.REFERENCE_NAME} units (older record); scaling steps from "
+                    "its wall seconds, which carry the load it ran under",
+                    file=sys.stderr,
+                )
+                return max(1, round(ref_steps * float(b.wall_s) / ref_s)), source
+            idle = idle_reference_seconds(records, device, rec["cost"]["threads"])
+            target = float(b.wall_s) / idle
+            steps = cost.equal_cost_steps(ref_steps, float(units), target)
+            return steps, {
+                **source,
+                "ref_units": float(units),
+                "target_units": target,
+                "idle_reference_s": idle,
+            }
     raise ValueError(
         f"budget.wall_s: no ok record of {cfg.field.name} x {cfg.integrator.name} "
         f"(n_color={cfg.integrator.get('n_color')}, seed={cfg.seed}, {device}) at budget "
         f"{ref_budget!r} under {root}/{cfg.scene.name}: run that sweep first (its "
         f"results_dir must be budget.calibrate_from) or set budget.steps=N"
     )
+
+
+def idle_reference_seconds(records: list[R.Record], device: str, threads: int) -> float:
+    """Seconds per reference unit on an idle machine, one constant for a calibration folder:
+    the median of its ok records' ``cost.idle_reference_s`` on ``device`` at ``threads``."""
+    idle = [
+        r["cost"]["idle_reference_s"]
+        for r in records
+        if r["status"] == R.STATUS_OK
+        and (r.get("cost") or {}).get("reference") == cost.REFERENCE_NAME
+        and r["cost"].get("threads") == threads
+        and r["config"].get("device") == device
+    ]
+    return float(np.median(idle))
 
 
 def identity_config(cfg: DictConfig, device: str) -> dict:
@@ -347,9 +383,10 @@ def build(cell: Cell, data: CellData):
 
 
 def train(cell: Cell, field_module, integrator, data: CellData):
-    """Step *train*: the harness's loop for the planned steps. Returns the record's ``train``
-    part, the training seconds, the anytime curve, the seconds its checkpoints took and the
-    seconds ``torch.compile`` took before the clock started (0 when ``compile=false``)."""
+    """Step *train*: the harness's loop for the planned steps, with the reference workload
+    interleaved (bench.cost). Returns the record's ``train`` part, the loop's
+    :class:`~nvsbench.bench.train.TrainResult`, the anytime curve (with each point's clocks and
+    cost) and the record's ``cost`` part."""
     cfg = cell.cfg
     steps, calibration = planned_steps(cfg)
     optim = cfg.field.optim
@@ -376,6 +413,7 @@ def train(cell: Cell, field_module, integrator, data: CellData):
         checkpoints=checkpoint_steps(steps, int(cfg.curve.points)),
         on_checkpoint=on_checkpoint,
         compile=bool(cfg.get("compile", False)),
+        probe=cost.ReferenceProbe(cell.device),
     )
     info: R.TrainInfo = {
         "steps": steps,
@@ -387,13 +425,51 @@ def train(cell: Cell, field_module, integrator, data: CellData):
         "loss_curve": tr.losses[:: max(1, len(tr.losses) // 100)],
         "density_evals_per_ray": tr.density_evals_per_ray,
         "color_evals_per_ray": tr.color_evals_per_ray,
+        "flops_per_step": step_flops(
+            field_module,
+            integrator,
+            data.train_rays,
+            batch_rays=batch_rays,
+            lr=float(optim.lr),
+            seed=int(cfg.seed),
+        ),
     }
     if calibration is not None:
         info["calibrated_from"] = calibration
+    times = [t for _, t, _ in tr.curve] + [tr.train_s]
+    cc = cost.cell_cost(times, tr.reference, tr.calibration, torch.get_num_threads())
     curve: list[R.CurvePoint] = [
-        {"step": step, "train_s": train_s, "psnr": value} for step, train_s, value in tr.curve
+        {"step": step, "train_s": train_s, "psnr": value, **clocks, "ref_units": u, "idle_s": i}
+        for (step, train_s, value), clocks, u, i in zip(
+            tr.curve, tr.curve_clocks, cc.ref_units, cc.idle_s, strict=False
+        )
     ]
-    return info, tr.train_s, curve, tr.checkpoint_s, tr.compile_s
+    cost_info: R.Cost = {
+        "reference": cost.REFERENCE_NAME,
+        "threads": torch.get_num_threads(),
+        "interval_s": cost.PROBE_INTERVAL_S,
+        "samples": tr.reference,
+        "calibration": tr.calibration,
+        "idle_reference_s": cc.idle_reference_s,
+        "median_reference_s": cc.median_reference_s,
+        "ref_units": cc.ref_units[-1],
+        "idle_s": cc.idle_s[-1],
+    }
+    return info, tr, curve, cost_info
+
+
+def clock_timing(tr) -> R.Timing:
+    """The record's training clocks: wall and CPU seconds, their ratio, the probe's seconds,
+    the load average around training and torch.compile's seconds."""
+    return {
+        "train_s": tr.train_s,
+        "cpu_s": tr.cpu_s,
+        "cpu_per_wall": tr.cpu_s / max(tr.train_s, 1e-9),
+        "probe_s": tr.probe_s,
+        "load_start": tr.load_start,
+        "load_end": tr.load_end,
+        "compile_s": tr.compile_s,
+    }
 
 
 def evaluate(cell: Cell, field_module, integrator, data: CellData) -> dict:
@@ -487,14 +563,15 @@ def run_steps(cell: Cell) -> R.Record:
             rec["dataset"] = data.info
             field_module, integrator = step("build", build, cell, data)
             rec["n_params"] = int(sum(p.numel() for p in field_module.parameters()))
-            rec["train"], timing["train_s"], curve, curve_s, timing["compile_s"] = step(
+            rec["train"], tr, curve, rec["cost"] = step(
                 "train", train, cell, field_module, integrator, data
             )
+            timing.update(clock_timing(tr))
             if data.curve_set is not None:
                 rec["curve"], rec["curve_set"], timing["curve_eval_s"] = (
                     curve,
                     data.curve_set,
-                    curve_s,
+                    tr.checkpoint_s,
                 )
             ev = step(
                 "evaluate", timed(timing, "eval_s", evaluate), cell, field_module, integrator, data

@@ -250,35 +250,25 @@ def paired_comparisons(ok: pd.DataFrame) -> str | None:
     """Every pair of integrators on one field and every pair of fields on one integrator:
     mean ΔPSNR over views × seeds, its paired bootstrap 95 % CI and the verdict."""
     rows = []
-    for same, other in (("field", "integrator"), ("integrator", "field")):
-        for value, g in ok.groupby(same):
-            names = sorted(g[other].unique())
-            for i, a_name in enumerate(names):
-                for b_name in names[i + 1 :]:
-                    a, b = V.paired_samples(
-                        pooled_per_view(g[g[other] == a_name]),
-                        pooled_per_view(g[g[other] == b_name]),
-                    )
-                    if not len(a):
-                        continue
-                    c = V.compare(a, b)
-                    rows.append(
-                        {
-                            same: value,
-                            "A": a_name,
-                            "B": b_name,
-                            **comparison_columns(c),
-                            "A is": c.verdict,
-                        }
-                    )
-    if not rows:
-        return None
-    t = pd.DataFrame(rows)
-    # One integrator (or one field) gives rows of only one kind: both key columns, one empty.
-    t = t.reindex(
-        columns=["field", "integrator"] + [c for c in t.columns if c not in ("field", "integrator")]
-    )
-    return t.astype(object).fillna("").to_markdown(index=False, disable_numparse=True)
+    for same, value, a_name, b_name, g in V.method_pairs(ok):
+        other = "integrator" if same == "field" else "field"
+        a, b = V.paired_samples(
+            pooled_per_view(g[g[other] == a_name]),
+            pooled_per_view(g[g[other] == b_name]),
+        )
+        if not len(a):
+            continue
+        c = V.compare(a, b)
+        rows.append(
+            {
+                same: value,
+                "A": a_name,
+                "B": b_name,
+                **comparison_columns(c),
+                "A is": c.verdict,
+            }
+        )
+    return V.pairs_table(rows)
 
 
 def paired_comparisons_by_budget(ok: pd.DataFrame) -> str | None:

@@ -17,7 +17,13 @@ import pandas as pd
 
 from nvsbench.bench import cost
 from nvsbench.bench.results import STATUS_OK
-from nvsbench.bench.verdicts import BOOTSTRAP_SEED, CONFIDENCE, mean_pm_std
+from nvsbench.bench.verdicts import (
+    BOOTSTRAP_SEED,
+    CONFIDENCE,
+    mean_pm_std,
+    method_pairs,
+    pairs_table,
+)
 
 FASTER, SLOWER, NO_DIFFERENCE = "faster", "slower", "no significant difference"
 # Fewer seeds than this: the interval would hold timing noise only, not the run-to-run spread
@@ -138,36 +144,26 @@ def speed_up_table(cells: pd.DataFrame, target: float) -> str | None:
         if r is not None:
             reps.setdefault((row.field, row.integrator), {})[row.seed] = r
     rows = []
-    for same, other in (("field", "integrator"), ("integrator", "field")):
-        for value, g in cells.groupby(same):
-            names = sorted(g[other].unique())
-            for i, a_name in enumerate(names):
-                for b_name in names[i + 1 :]:
-                    ka, kb = ((value, a_name), (value, b_name))
-                    if same == "integrator":
-                        ka, kb = (a_name, value), (b_name, value)
-                    a, b = reps.get(ka, {}), reps.get(kb, {})
-                    if not set(a) & set(b):
-                        continue
-                    ratio, low, high, n = speed_up(a, b)
-                    rows.append(
-                        {
-                            same: value,
-                            "A": a_name,
-                            "B": b_name,
-                            "seeds": n,
-                            "speed-up A over B": f"{ratio:.2f}×",
-                            "95% CI": f"[{low:.2f}, {high:.2f}]",
-                            "A is": speed_verdict(low, high, n),
-                        }
-                    )
-    if not rows:
-        return None
-    t = pd.DataFrame(rows)
-    t = t.reindex(
-        columns=["field", "integrator"] + [c for c in t.columns if c not in ("field", "integrator")]
-    )
-    return t.astype(object).fillna("").to_markdown(index=False, disable_numparse=True)
+    for same, value, a_name, b_name, _ in method_pairs(cells):
+        ka, kb = ((value, a_name), (value, b_name))
+        if same == "integrator":
+            ka, kb = (a_name, value), (b_name, value)
+        a, b = reps.get(ka, {}), reps.get(kb, {})
+        if not set(a) & set(b):
+            continue
+        ratio, low, high, n = speed_up(a, b)
+        rows.append(
+            {
+                same: value,
+                "A": a_name,
+                "B": b_name,
+                "seeds": n,
+                "speed-up A over B": f"{ratio:.2f}×",
+                "95% CI": f"[{low:.2f}, {high:.2f}]",
+                "A is": speed_verdict(low, high, n),
+            }
+        )
+    return pairs_table(rows)
 
 
 def cost_section(records: list[dict]) -> list[str]:

@@ -12,6 +12,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import pandas as pd
 from scipy import stats
 
 CONFIDENCE = 0.95
@@ -151,3 +152,31 @@ def paired_samples(a: dict, b: dict) -> tuple[np.ndarray, np.ndarray]:
     """Two ``{(seed, view): psnr}`` maps → aligned arrays over the keys both have."""
     keys = sorted(set(a) & set(b))
     return np.array([a[k] for k in keys]), np.array([b[k] for k in keys])
+
+
+# --- Which pairs a report compares ---
+
+KEYS = ("field", "integrator")
+
+
+def method_pairs(frame: pd.DataFrame):
+    """Every pair of integrators on one field and every pair of fields on one integrator, in
+    a fixed order: yields ``(same, value, a_name, b_name, group)`` with ``same`` the shared key
+    column, ``value`` its value and ``group`` the rows of ``frame`` that share it."""
+    for same, other in (KEYS, KEYS[::-1]):
+        for value, g in frame.groupby(same):
+            names = sorted(g[other].unique())
+            for i, a_name in enumerate(names):
+                for b_name in names[i + 1 :]:
+                    yield same, value, a_name, b_name, g
+
+
+def pairs_table(rows: list[dict]) -> str | None:
+    """Rows of :func:`method_pairs` comparisons as one markdown table (``None`` for none): both
+    key columns first (one integrator, or one field, gives rows of only one kind: the other
+    column empty), then the rest in the rows' order."""
+    if not rows:
+        return None
+    t = pd.DataFrame(rows)
+    t = t.reindex(columns=[*KEYS] + [c for c in t.columns if c not in KEYS])
+    return t.astype(object).fillna("").to_markdown(index=False, disable_numparse=True)

@@ -224,12 +224,12 @@ def test_every_paper_file_cites_its_table_and_its_scenes_average_to_its_mean():
 
 
 def test_report_reads_the_published_means_and_the_seed_study_from_configs():
-    from nvsbench.bench import report
+    from nvsbench.bench.report_tables import PAPERS_PUBLISHED, SEED_PUBLISHED
 
-    assert ("dvgo", "DVGO (Sun et al. 2022)", 31.95, 0.957) in report.PAPERS_PUBLISHED
-    assert ("ngp", "Instant-NGP (Müller et al. 2022)", 33.18, None) in report.PAPERS_PUBLISHED
-    assert report.SEED_PUBLISHED["nerf_square"] == ("+ square activation", 27.82)
-    assert len(report.SEED_PUBLISHED) == 5
+    assert ("dvgo", "DVGO (Sun et al. 2022)", 31.95, 0.957) in PAPERS_PUBLISHED
+    assert ("ngp", "Instant-NGP (Müller et al. 2022)", 33.18, None) in PAPERS_PUBLISHED
+    assert SEED_PUBLISHED["nerf_square"] == ("+ square activation", 27.82)
+    assert len(SEED_PUBLISHED) == 5
 
 
 def test_a_paper_file_without_its_table_is_refused(tmp_path):

@@ -11,17 +11,15 @@ import numpy as np
 import pandas as pd
 from omegaconf import OmegaConf
 
-from nvsbench.bench.oned import (
-    CONFIG_DIR,
+from nvsbench.bench.oned import CONFIG_DIR, headline, run_study
+from nvsbench.bench.oned_findings import (
     FALLS_FACTOR,
     floor_findings,
     gap_term_finding,
     gradient_findings,
-    headline,
-    run_study,
     trend,
-    write_report,
 )
+from nvsbench.bench.oned_report import write_report
 
 COLUMNS = {
     "scene",

@@ -181,7 +181,7 @@ BUDGET = {
 }
 
 
-# What an equal-wall-time budget (wall_s set) needs besides (bench.run.wall_time_steps).
+# What an equal-wall-time budget (wall_s set) needs besides (bench.budget.wall_time_steps).
 WALL_TIME_NEEDS = {
     "reference": "the budget name whose records calibrate the steps (e.g. quick)",
     "calibrate_from": "the results dir of that equal-steps sweep",

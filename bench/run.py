@@ -11,12 +11,8 @@ skipped; a failing cell is recorded as failed and the sweep goes on.
 
 from __future__ import annotations
 
-import os
 import sys
-import threading
 import time
-import traceback
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -28,12 +24,15 @@ from omegaconf import DictConfig, OmegaConf
 
 from nvsbench.bench import catalog, claims, cost, sweep  # catalog: ${every:GROUP}
 from nvsbench.bench import results as R
+from nvsbench.bench.budget import planned_steps, resolve_steps
 from nvsbench.bench.config_schema import ConfigError, check_bench
 from nvsbench.bench.data import RayBatch, rays_from_images
 from nvsbench.bench.entry import hydra_preflight
 from nvsbench.bench.evaluate import checkpoint_steps, curve_pixels, evaluate_views, pixel_psnr
+from nvsbench.bench.resources import PeakMemory, resolve_device, resolve_progress, resolve_threads
+from nvsbench.bench.steps import failure_wrapper, timed
 from nvsbench.bench.sweep import FAILED, SKIPPED, Outcome, first_line
-from nvsbench.bench.train import TrainingDiverged, step_flops, train_field
+from nvsbench.bench.train import step_flops, train_field
 from nvsbench.configs import CONFIG_DIR as CONFIG_ROOT
 from nvsbench.scenes import suite  # suite hook: ${nerf_synthetic_scenes:ROOT}, location_free
 
@@ -51,140 +50,7 @@ NON_IDENTITY_KEYS = (
     "progress",
     "claim_timeout_s",
 )
-# How often the peak-memory monitor samples the resident set size.
-MEMORY_SAMPLE_S = 0.05
 CONFIG_DIR = str(CONFIG_ROOT)
-
-
-def resolve_device(name: str) -> str:
-    if name == "auto":
-        return "cuda" if torch.cuda.is_available() else "cpu"
-    if name.startswith("cuda") and not torch.cuda.is_available():
-        raise ValueError(f"device={name!r} requested but CUDA is not available; use device=cpu")
-    return name
-
-
-def resolve_threads(cfg: DictConfig) -> int:
-    """Torch threads for this job: ``threads`` if set, else cores / parallel jobs (≥ 1).
-
-    Oversubscribing the cores (every joblib worker using all of them) slows training several
-    times over (docs/design.md §11).
-    """
-    if cfg.get("threads"):
-        return int(cfg.threads)
-    n_jobs = int(cfg.get("n_jobs") or 1)
-    return max(1, (os.cpu_count() or 1) // max(n_jobs, 1))
-
-
-def resolve_progress(value) -> bool:
-    """``progress=auto`` shows the bar only on an interactive terminal."""
-    if value == "auto":
-        return sys.stderr.isatty()
-    return bool(value)
-
-
-def resolve_steps(cfg: DictConfig) -> int:
-    """Training steps of this cell (see :func:`planned_steps`)."""
-    return planned_steps(cfg)[0]
-
-
-def planned_steps(cfg: DictConfig) -> tuple[int, dict | None]:
-    """Training steps: ``budget.steps`` if set; for a wall-time budget (``budget.wall_s``) the
-    steps calibrated from a reference record, returned with that record's summary
-    (:func:`wall_time_steps`); else the field's schedule for this budget."""
-    if cfg.budget.get("steps") is not None:
-        return int(cfg.budget.steps), None
-    if cfg.budget.get("wall_s") is not None:
-        return wall_time_steps(cfg)
-    per_field = cfg.field.get("steps") or {}
-    if cfg.budget.name not in per_field:
-        raise ValueError(
-            f"field {cfg.field.name!r} has no step count for budget {cfg.budget.name!r}: add "
-            f"'steps: {{{cfg.budget.name}: N}}' to configs/field/{cfg.field.name}.yaml or set "
-            f"budget.steps=N"
-        )
-    return int(per_field[cfg.budget.name]), None
-
-
-def wall_time_steps(cfg: DictConfig) -> tuple[int, dict]:
-    """Steps that make this cell train for about ``budget.wall_s`` idle seconds, and their
-    source.
-
-    Equal wall time with each method's whole schedule (learning-rate decay, upsampling,
-    pruning: all fractions of the step count) needs the step count up front, so it is scaled
-    from the same cell's measured run at the reference budget. The reference is the ok record
-    under ``budget.calibrate_from`` whose scene, field, integrator, seed and device equal this
-    cell's and whose budget is ``budget.reference``. Its cost in reference units
-    (:mod:`nvsbench.bench.cost`) does not move with the load it ran under, so: target units =
-    wall_s / idle reference seconds (the median over that folder's records at the same thread
-    count, one constant for every cell), steps = round(ref_steps · target / ref_units). A
-    reference record from before the cost model has only wall seconds: steps = round(ref_steps
-    · wall_s / ref_train_s), with a warning that they carry the load of that run. The cell's
-    own train_s and cost are recorded as measured, so any drift shows.
-    """
-    b = cfg.budget
-    root = Path(str(b.get("calibrate_from") or ""))
-    ref_budget = str(b.get("reference") or "")
-    if not root.parts or not ref_budget:
-        raise ValueError(
-            "budget.wall_s needs budget.calibrate_from (a results dir of the "
-            "equal-steps sweep) and budget.reference (its budget name)"
-        )
-    want = suite.location_free(OmegaConf.to_container(cfg, resolve=True))  # suite hook
-    want["field"].pop("steps", None)
-    device = resolve_device(cfg.device)
-    records, _ = R.find_records(root / str(cfg.scene.name)) if root.exists() else ([], [])
-    for rec in records:
-        c = rec["config"]
-        if (
-            rec["status"] == R.STATUS_OK
-            and c["budget"]["name"] == ref_budget
-            and c["field"] == want["field"]
-            and c["integrator"] == want["integrator"]
-            and c["scene"] == want["scene"]
-            and c["seed"] == want["seed"]
-            and c["device"] == device
-        ):
-            ref_steps, ref_s = int(rec["train"]["steps_done"]), float(rec["timing"]["train_s"])
-            source = {"record": rec["cell"], "steps": ref_steps, "train_s": ref_s}
-            units = (rec.get("cost") or {}).get("ref_units")
-            if not units or rec["cost"].get("reference") != cost.REFERENCE_NAME:
-                print(
-                    f"[nvs-bench] warning: budget.wall_s: reference record {rec['cell']} has no "
-                    f"cost in {cost.REFERENCE_NAME} units (older record); scaling steps from "
-                    "its wall seconds, which carry the load it ran under",
-                    file=sys.stderr,
-                )
-                return max(1, round(ref_steps * float(b.wall_s) / ref_s)), source
-            idle = idle_reference_seconds(records, device, rec["cost"]["threads"])
-            target = float(b.wall_s) / idle
-            steps = cost.equal_cost_steps(ref_steps, float(units), target)
-            return steps, {
-                **source,
-                "ref_units": float(units),
-                "target_units": target,
-                "idle_reference_s": idle,
-            }
-    raise ValueError(
-        f"budget.wall_s: no ok record of {cfg.field.name} x {cfg.integrator.name} "
-        f"(n_color={cfg.integrator.get('n_color')}, seed={cfg.seed}, {device}) at budget "
-        f"{ref_budget!r} under {root}/{cfg.scene.name}: run that sweep first (its "
-        f"results_dir must be budget.calibrate_from) or set budget.steps=N"
-    )
-
-
-def idle_reference_seconds(records: list[R.Record], device: str, threads: int) -> float:
-    """Seconds per reference unit on an idle machine, one constant for a calibration folder:
-    the median of its ok records' ``cost.idle_reference_s`` on ``device`` at ``threads``."""
-    idle = [
-        r["cost"]["idle_reference_s"]
-        for r in records
-        if r["status"] == R.STATUS_OK
-        and (r.get("cost") or {}).get("reference") == cost.REFERENCE_NAME
-        and r["cost"].get("threads") == threads
-        and r["config"].get("device") == device
-    ]
-    return float(np.median(idle))
 
 
 def identity_config(cfg: DictConfig, device: str) -> dict:
@@ -208,40 +74,6 @@ def identity_config(cfg: DictConfig, device: str) -> dict:
 def cell_dir(cfg: DictConfig, chash: str) -> Path:
     name = f"{cfg.field.name}-{cfg.integrator.name}-{cfg.budget.name}-s{cfg.seed}-{chash[:10]}"
     return Path(cfg.results_dir) / str(cfg.scene.name) / name
-
-
-class PeakMemory:
-    """Peak resident memory of this process during a block (Linux /proc; ru_maxrss fallback)."""
-
-    def __enter__(self):
-        self.peak = self._rss()
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._watch, daemon=True)
-        self._thread.start()
-        if torch.cuda.is_available():
-            torch.cuda.reset_peak_memory_stats()
-        return self
-
-    def _watch(self):
-        while not self._stop.wait(MEMORY_SAMPLE_S):
-            self.peak = max(self.peak, self._rss())
-
-    @staticmethod
-    def _rss() -> int:
-        try:
-            with open("/proc/self/statm") as f:
-                return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
-        except OSError:
-            import resource
-
-            return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
-
-    def __exit__(self, *exc):
-        self._stop.set()
-        self._thread.join()
-        self.peak = max(self.peak, self._rss())
-        self.cuda_peak = torch.cuda.max_memory_allocated() if torch.cuda.is_available() else None
-        return False
 
 
 @dataclass
@@ -269,18 +101,6 @@ class CellData:
     info: R.DatasetInfo
     curve_rays: RayBatch | None  # the fixed held-out pixels of the anytime curve
     curve_set: R.CurveSet | None
-
-
-class Steps:
-    """Runs the runner's named steps and remembers which one is in progress, so that a failure
-    is recorded with the step that raised (``failed_phase``)."""
-
-    def __init__(self):
-        self.phase = "setup"
-
-    def __call__(self, phase: str, fn, *args):
-        self.phase = phase
-        return fn(*args)
 
 
 def resolve(cfg: DictConfig) -> Cell:
@@ -481,41 +301,6 @@ def evaluate(cell: Cell, field_module, integrator, data: CellData) -> dict:
         cell.out / "renders",
         chunk_rays=int(cell.cfg.eval.chunk_rays),
     )
-
-
-def timed(timing: R.Timing, key: str, fn):
-    """``fn`` wrapped so that its wall seconds land in ``timing[key]`` when it returns."""
-
-    def call(*args):
-        t0 = time.perf_counter()
-        value = fn(*args)
-        timing[key] = time.perf_counter() - t0
-        return value
-
-    return call
-
-
-@contextmanager
-def failure_wrapper(rec: R.Record):
-    """The one failure wrapper around a cell's steps: an exception in any step is recorded as
-    the cell's failure (type, message, step, traceback) and reported in one line; the sweep goes
-    on. Yields the :class:`Steps` runner."""
-    steps = Steps()
-    try:
-        yield steps
-        rec["status"] = R.STATUS_OK
-    except Exception as e:  # one failing cell must not stop the sweep
-        rec["status"] = R.STATUS_FAILED
-        rec["error"] = f"{type(e).__name__}: {e}"
-        rec["failed_phase"] = steps.phase
-        rec["traceback"] = traceback.format_exc()
-        if isinstance(e, TrainingDiverged):
-            rec["failed_step"], rec["failed_loss"] = e.step, e.loss
-        print(
-            f"[nvs-bench] FAILED {rec['cell']} in {steps.phase}: {first_line(rec['error'])}\n"
-            f"[nvs-bench]   traceback in {rec['cell']}/{R.RECORD_NAME}",
-            file=sys.stderr,
-        )
 
 
 def write(cell: Cell, rec: R.Record) -> None:

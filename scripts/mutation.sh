@@ -21,6 +21,7 @@ TARGETS=(
   "methods/integrators/estimators.py :: tests/test_integrators_analytic.py tests/test_integrators_functions.py -k 'analytic or estimators or docstring or fractions'"
   "methods/integrators/inversion.py :: tests/test_integrators_analytic.py tests/test_integrators_functions.py -k 'analytic or levels_to_tau or ift or opaque or docstring or regularised'"
   "methods/integrators/opacity_inversion.py :: tests/test_integrators_functions.py tests/test_integrators_empty_intervals.py tests/test_integrators_render.py::test_spline_knots_are_stratified_in_their_cells_and_fixed_at_test_time tests/test_integrators_render.py::test_refined_knots_sit_at_opacity_strata_of_the_first_spline tests/test_integrators_render.py::test_refined_spline_counts_and_is_closer_to_the_exact_colour tests/test_ours_mis.py"
+  "methods/integrators/opacity_sources.py :: tests/test_integrators_functions.py tests/test_integrators_empty_intervals.py tests/test_integrators_render.py::test_spline_knots_are_stratified_in_their_cells_and_fixed_at_test_time tests/test_integrators_render.py::test_refined_knots_sit_at_opacity_strata_of_the_first_spline tests/test_integrators_render.py::test_refined_spline_counts_and_is_closer_to_the_exact_colour tests/test_ours_mis.py"
   "methods/fields/grid_optical_depth.py :: tests/test_grid_optical_depth.py"
   "methods/fields/grid_segments.py :: tests/test_grid_optical_depth.py"
   "methods/fields/grid_cubics.py :: tests/test_grid_optical_depth.py"

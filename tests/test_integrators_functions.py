@@ -268,6 +268,7 @@ def test_docstring_examples():
     import nvsbench.methods.integrators.hierarchical as hierarchical
     import nvsbench.methods.integrators.inversion as inversion
     import nvsbench.methods.integrators.opacity_inversion as opacity_inversion
+    import nvsbench.methods.integrators.opacity_sources as opacity_sources
     import nvsbench.methods.integrators.sampling as sampling
     import nvsbench.scenes.volumes1d as volumes1d
 
@@ -277,6 +278,7 @@ def test_docstring_examples():
         hierarchical,
         inversion,
         opacity_inversion,
+        opacity_sources,
         sampling,
         volumes1d,
     ):

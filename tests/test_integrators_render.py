@@ -156,7 +156,7 @@ def test_estimator_gradcheck_density_and_colour(integ, train):
 def test_refined_spline_gradcheck_with_its_knot_positions_frozen(train, monkeypatch):
     """Refined knot positions are detached (like NeRF's fine samples): the gradient is exactly
     that of the estimator with those positions held fixed, and gradcheck holds for it."""
-    import nvsbench.methods.integrators.opacity_inversion as oi
+    import nvsbench.methods.integrators.opacity_sources as oi
 
     integ = OursTrapezoid(9, n_density=10, n_refine=8, use_exact=False)
     field = Volume1DField(profile=GRAD_PROFILE)

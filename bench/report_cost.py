@@ -52,7 +52,9 @@ def cost_cells(records: list[dict]) -> pd.DataFrame:
                 "curve": curve,
                 "samples": c.get("samples") or [],
                 "ref_units": c.get("ref_units", curve[-1]["ref_units"]),
-                "idle_s": c.get("idle_s", np.nan),
+                # idle seconds rest on CPU time per thread: sound at one thread only (at more,
+                # OpenMP threads spin-waiting at barriers count as CPU time; design.md §10)
+                "idle_s": c.get("idle_s", np.nan) if c.get("threads", 1) == 1 else np.nan,
                 "train_s": timing.get("train_s", np.nan),
                 "cpu_s": timing.get("cpu_s", np.nan),
                 "load": timing.get("load_end"),
@@ -177,7 +179,8 @@ def cost_section(records: list[dict]) -> list[str]:
         f"Cost in reference units: training wall seconds over the time of a fixed reference "
         f"workload (`{cost.REFERENCE_NAME}`) sampled every {cost.PROBE_INTERVAL_S:g} training "
         "seconds beside training (rolling median of 5 samples), so load that slows both "
-        "cancels; idle s = units × the reference's median CPU time per thread in the cell; "
+        "cancels; idle s = units × the reference's median CPU time per thread in the cell (at one "
+        "torch thread only, else –: spin-waiting threads make CPU time no measure); "
         "load: the 1-minute load average when training ended. Speed-up of A "
         "over B = B's cost to the target / A's (geometric mean over seeds); 95% interval from a "
         f"bootstrap over seeds (paired) and over each cell's timing replicates; verdicts need "

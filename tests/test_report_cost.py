@@ -10,7 +10,9 @@ from nvsbench.bench.results import SCHEMA_VERSION, config_hash, write_json_atomi
 REF_S = 0.004
 
 
-def cost_record(root, field, integrator, seed, step_s, *, with_cost=True, noise=0.02, noise_seed=0):
+def cost_record(
+    root, field, integrator, seed, step_s, *, with_cost=True, noise=0.02, noise_seed=0, threads=1
+):
     """A record whose curve rises 10 → 30 dB over 100 steps of ``step_s`` seconds each, with a
     reference sample (``REF_S`` × noise) after every 10 steps."""
     rng = np.random.default_rng([seed, noise_seed])
@@ -48,7 +50,12 @@ def cost_record(root, field, integrator, seed, step_s, *, with_cost=True, noise=
         "curve": curve,
     }
     if with_cost:
-        rec["cost"] = {"samples": samples, "ref_units": float(units[-1])}
+        rec["cost"] = {
+            "samples": samples,
+            "ref_units": float(units[-1]),
+            "idle_s": float(units[-1]) * REF_S,
+            "threads": threads,
+        }
     write_json_atomic(root / "toy" / rec["cell"] / "result.json", rec)
 
 
@@ -98,3 +105,22 @@ def test_records_without_costs_get_no_cost_section(tmp_path):
     results = tmp_path / "results"
     cost_record(results, "nerf", "quick", 0, step_s=0.01, with_cost=False)
     assert section(results, tmp_path) == ""
+
+
+def test_idle_seconds_are_shown_at_one_thread_only(tmp_path):
+    results = tmp_path / "results"
+    cost_record(results, "nerf", "one", 0, step_s=0.01)
+    cost_record(results, "nerf", "two", 0, step_s=0.01, threads=2)
+    rows = {
+        line.split("|")[2].strip(): [c.strip() for c in line.strip("|").split("|")]
+        for line in section(results, tmp_path).splitlines()
+        if line.startswith("| nerf ")
+    }
+    header = next(
+        [c.strip() for c in line.strip("|").split("|")]
+        for line in section(results, tmp_path).splitlines()
+        if line.startswith("| field") and "idle s" in line
+    )
+    col = header.index("idle s")
+    assert rows["one"][col] == "1.0"  # 250 units x 0.004 s
+    assert rows["two"][col] == "–"

@@ -113,6 +113,19 @@ def frozen_rng(device: torch.device):
     np.random.set_state(np_state)
 
 
+def batch_loss(field_module, integrator, data: RayBatch, batch_rays: int, gen, device):
+    """One training batch: ``batch_rays`` rays drawn with ``gen``, rendered in training mode,
+    and their loss → ``(loss, photometric mse, RenderOut)``. The training loop and
+    :func:`step_flops` share it, so the step they count is the step that trains."""
+    idx = torch.randint(len(data), (batch_rays,), generator=gen).to(device)
+    batch = data.index(idx)
+    out = integrator.render(
+        field_module, batch.rays, batch.near, batch.far, train=True, generator=gen
+    )
+    loss, mse = step_loss(field_module, out, batch.rgb)
+    return loss, mse, out
+
+
 def train_field(
     field_module,
     integrator,
@@ -227,12 +240,7 @@ def train_field(
     result.load_start = load_average()
     t_start, c_start = clock(), time.process_time()
     for step in range(steps):
-        idx = torch.randint(len(data), (batch_rays,), generator=gen).to(device)
-        batch = data.index(idx)
-        out = integrator.render(
-            field_module, batch.rays, batch.near, batch.far, train=True, generator=gen
-        )
-        loss, mse = step_loss(field_module, out, batch.rgb)
+        loss, mse, out = batch_loss(field_module, integrator, data, batch_rays, gen, device)
         value = float(loss.detach())
         if not math.isfinite(value):
             raise TrainingDiverged(step, value)
@@ -295,12 +303,7 @@ def step_flops(field_module, integrator, data: RayBatch, *, batch_rays: int, lr:
         gen = torch.Generator().manual_seed(seed)
         try:
             with FlopCounterMode(display=False) as counter:
-                idx = torch.randint(len(data), (batch_rays,), generator=gen).to(device)
-                batch = data.index(idx)
-                out = integrator.render(
-                    model, batch.rays, batch.near, batch.far, train=True, generator=gen
-                )
-                loss, _ = step_loss(model, out, batch.rgb)
+                loss, _, _ = batch_loss(model, integrator, data, batch_rays, gen, device)
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
                 opt.step()

@@ -19,7 +19,7 @@ from torch import Tensor
 
 from nvsbench.methods.numerics.interpolation import gather_rows, take_rows
 from nvsbench.methods.numerics.newton import safeguarded_newton
-from nvsbench.methods.numerics.numpy_route import columns
+from nvsbench.methods.numerics.numpy_route import column_list, columns, flat_index
 from nvsbench.methods.numerics.voxel_crossing import unit_rays
 from nvsbench.methods.rays import Rays
 
@@ -84,10 +84,9 @@ def segment_cubics(
             out += [xi_a, xi_b - xi_a]
         return out
 
-    coords = columns(coordinates, od, a.detach(), b.detach(), *fidx).unbind(1)
-    corner = 0
-    for axis in range(3):
-        corner = corner * res[axis] + index[axis].long()
+    # six contiguous columns: the cubic's forward and backward read each of them several times
+    coords = column_list(coordinates, od, a.detach(), b.detach(), *fidx)
+    corner = flat_index(index, res)  # each voxel's (0, 0, 0) corner
     ry, rz = res[1], res[2]
     offsets = torch.tensor(
         [dx * ry * rz + dy * rz + dz for dx in (0, 1) for dy in (0, 1) for dz in (0, 1)],

@@ -26,6 +26,7 @@ from nvsbench.methods.fields.grid_cubics import (
 )
 from nvsbench.methods.numerics.numpy_route import (
     cell_lookup,
+    nonempty_where,
     nonzero_1d,
     select_sorted,
     voxel_indices,
@@ -111,8 +112,7 @@ def build_segments(vertex_sigma: Tensor, aabb: Tensor, rays: Rays, compact: bool
     a, b, ray, same_ray = t[:-1], t[1:], t_ray[:-1], t_ray[:-1] == t_ray[1:]
     res = tuple(v + 1 for v in occupied.shape)
     index, inside = voxel_indices(unit_rays(rays, aabb), res, ray, 0.5 * (a + b), count)
-    keep = (b > a) & inside & cell_lookup(occupied, index) & same_ray
-    kept = nonzero_1d(keep)
+    kept = nonzero_1d(nonempty_where(a, b, inside, cell_lookup(occupied, index), same_ray))
     rows, a_k, b_k = (x.index_select(0, kept) for x in (ray, a, b))
     count = torch.bincount(rows, minlength=n)
     m = int(count.max()) + 1 if n else 1

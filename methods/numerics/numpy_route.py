@@ -1,10 +1,12 @@
 """The CPU's numpy route for flat passes over rays' grid crossings: tensors in, tensors out.
 
 What: the grid optical depth's passes over candidate crossings (select, sort, voxel lookup,
-index lists) and its column arithmetic (:func:`columns`), each run on numpy views of the
-tensors' arrays where :func:`~methods.numerics.interpolation.on_numpy` (the one switch) says
-so, on the tensors otherwise. Why: on the CPU numpy's comparisons, selections, sorts and
-element-wise operations on these flat arrays cost a fraction of torch's dispatch. Invariant:
+index lists) and its column arithmetic (:func:`columns`, :func:`column_list`), each run on
+numpy views of the tensors' arrays where :func:`~methods.numerics.interpolation.on_numpy` (the
+one switch) says so, on the tensors otherwise. Why: on the CPU numpy's comparisons,
+selections, sorts and element-wise operations on these flat arrays cost a fraction of torch's
+dispatch; columns that more arithmetic reads stay contiguous (numpy's loops over strided
+views are not vectorised). Invariant:
 every function takes and returns tensors whatever the route, and both routes do the same IEEE
 operations on the same values, so they return the same bits (tests switch the route off).
 """
@@ -34,6 +36,16 @@ def columns(op: Callable, *tensors: Tensor) -> Tensor:
         cols = op(*(t.detach().numpy() for t in tensors))
         return torch.from_numpy(np.stack(cols, axis=1))
     return torch.stack(op(*tensors), dim=1)
+
+
+def column_list(op: Callable, *tensors: Tensor) -> list[Tensor]:
+    """``op`` on ``tensors`` as :func:`columns` runs it, the columns kept apart (each ``[k]``,
+    contiguous): for columns that more column arithmetic reads. The views of a stacked ``[k,
+    c]`` (``unbind(1)``) are strided, and numpy's and torch's element-wise loops over strided
+    arrays run slower than over contiguous ones, in every operation that reads them."""
+    if on_numpy(tensors[0]):
+        return [torch.from_numpy(c) for c in op(*(t.detach().numpy() for t in tensors))]
+    return list(op(*tensors))
 
 
 def nonzero_1d(mask: Tensor) -> Tensor:
@@ -135,23 +147,54 @@ def voxel_indices(
     return index, torch.from_numpy(inside)
 
 
+_NUMPY_INT = {torch.int32: np.int32, torch.int64: np.int64}
+
+
+def flat_index(index: list[Tensor], shape, cell: int = 1, dtype=torch.int64) -> Tensor:
+    """The row-major flat index ``[N]`` (``dtype``) into an array of ``shape`` of the cells of
+    voxel indices ``index`` (3 ``[N]``, integer-valued, float or int), a cell being ``cell``³
+    voxels: on numpy where :func:`on_numpy` (its casts and integer arithmetic on these columns
+    cost a fraction of torch's)."""
+    numpy_route = on_numpy(index[0])
+    flat = 0
+    for i, n in zip(index, shape, strict=True):
+        i = i.numpy().astype(_NUMPY_INT[dtype]) if numpy_route else i.to(dtype)
+        flat = flat * n + (i // cell if cell > 1 else i)
+    return torch.from_numpy(flat) if numpy_route else flat
+
+
 def cell_lookup(table: Tensor, index: list[Tensor], cell: int = 1) -> Tensor:
     """``table`` (bool ``[Nx, Ny, Nz]``) at the cells of voxel indices ``index`` (3 ``[N]``,
     integer-valued, float or int), a cell being ``cell``³ voxels → bool ``[N]``."""
     flat_table = table.reshape(-1)
-    numpy_route = on_numpy(index[0])
-    flat = 0
-    for i, n in zip(index, table.shape, strict=True):
-        i = i.numpy().astype(np.int64) if numpy_route else i.long()
-        flat = flat * n + (i // cell if cell > 1 else i)
-    if numpy_route:
-        return torch.from_numpy(flat_table.numpy()[flat])
+    # the flat index in int32 below 2^31 cells (half the bytes to convert and combine)
+    dtype = torch.int32 if flat_table.numel() < 2**31 else torch.int64
+    flat = flat_index(index, table.shape, cell, dtype)
+    if on_numpy(index[0]):
+        return torch.from_numpy(flat_table.numpy()[flat.numpy()])
     return flat_table.index_select(0, flat)
+
+
+def nonempty_where(a: Tensor, b: Tensor, *masks: Tensor) -> Tensor:
+    """``(b > a) & masks[0] & masks[1] & ...`` (bool ``[N]``): the segments ``[a, b]`` of
+    non-zero length where every mask holds (on numpy where :func:`on_numpy`)."""
+    if on_numpy(a):
+        out = b.detach().numpy() > a.detach().numpy()
+        for m in masks:
+            out &= m.numpy()
+        return torch.from_numpy(out)
+    out = b > a
+    for m in masks:
+        out = out & m
+    return out
 
 
 __all__ = [
     "cell_lookup",
+    "column_list",
     "columns",
+    "flat_index",
+    "nonempty_where",
     "nonzero_1d",
     "on_numpy",
     "select_sorted",

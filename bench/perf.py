@@ -19,6 +19,7 @@ from hydra import compose, initialize_config_dir
 
 from nvsbench.bench import catalog, cost
 from nvsbench.bench.data import rays_from_images
+from nvsbench.bench.perf_ab import AB_ROUNDS
 from nvsbench.bench.perf_cells import (
     MATMUL_N,
     compose_cell,
@@ -35,6 +36,8 @@ from nvsbench.configs import CONFIG_DIR
 # The defaults: what the sweeps' ${every:GROUP} runs (bench/catalog.py).
 ALL_FIELDS = catalog.sweep("field")
 ALL_INTEGRATORS = catalog.sweep("integrator")
+# Rounds over all cells of the tables when --repeats is not given.
+TABLE_ROUNDS = 3
 # Column formats of the markdown table: fixed decimals and thousands separators, never 7.23e+03.
 PERF_FORMATS = {
     "train_rays_per_s": ",.0f",
@@ -115,7 +118,13 @@ def main(argv=None) -> int:
     is built)."""
     from nvsbench.bench.entry import ArgParser
 
-    ap = ArgParser(prog="nvs-perf", description=__doc__.splitlines()[0])
+    ap = ArgParser(
+        prog="nvs-perf",
+        description=__doc__.splitlines()[0],
+        epilog="exit status: 0 done; 2 a misused argument; with --ab also 1 when a cell could "
+        "not be timed on a side, and 3 when a cell of the working tree is slower than REV "
+        "beyond its 95% interval (bench/perf_ab.py)",
+    )
     ap.add_argument("--fields", default=ALL_FIELDS)
     ap.add_argument("--integrators", default=ALL_INTEGRATORS)
     ap.add_argument("--scene", default="lego_truck")
@@ -123,8 +132,9 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--repeats",
         type=int,
-        default=3,
-        help="rounds over all cells (interleaved); a cell's step time is its median round",
+        default=None,
+        help="rounds over all cells (interleaved); a cell's step time is its median round "
+        f"(default {TABLE_ROUNDS}; with --ab, rounds per cell, default {AB_ROUNDS})",
     )
     ap.add_argument(
         "--warmup-steps",
@@ -142,7 +152,8 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--baseline",
         default="quadrature",
-        help="integrator whose step time each field's other cells are divided by",
+        help="integrator whose step time each field's other cells are divided by (tables "
+        "only: --ab ignores it)",
     )
     ap.add_argument(
         "--compile",
@@ -167,9 +178,11 @@ def main(argv=None) -> int:
         "--ab",
         default=None,
         metavar="REV",
-        help="A/B instead of the tables: time the working tree against git revision REV "
-        "(the first --fields / --integrators cell), interleaved rounds, paired ratio in "
-        "reference units with its 95%% CI (bench/perf_ab.py)",
+        help="A/B instead of the tables: time the working tree against git revision REV, "
+        "every --fields x --integrators cell, alternating rounds; one line per cell: the "
+        "ratio working tree / REV of the step's wall seconds with its 95%% CI and the "
+        "verdict (slower / faster / cannot tell), the ratio in reference units beside it "
+        "(bench/perf_ab.py)",
     )
     ap.add_argument("--device", default="auto")
     ap.add_argument("--threads", type=int, default=None)
@@ -184,6 +197,8 @@ def main(argv=None) -> int:
         "--set integrator.impl.n_density=32 (repeatable)",
     )
     a = ap.parse_args(argv)
+    if a.repeats is None:
+        a.repeats = AB_ROUNDS if a.ab else TABLE_ROUNDS
     if not _arguments_ok(a):
         return 2
     device = resolve_device(a.device)
@@ -341,7 +356,8 @@ def _arguments_ok(a) -> bool:
         ):
             for name in names:
                 S.choice(*S.options(group), note=f"configs/{group}/").check(key, name)
-        S.choice(*integrators, note="one of --integrators").check("--baseline", a.baseline)
+        if not a.ab:  # A/B divides no cell by another
+            S.choice(*integrators, note="one of --integrators").check("--baseline", a.baseline)
         S.writable_dir("--cache-dir", a.cache_dir)
         S.writable_dir("--out", a.out)
         # Each field with the first integrator, and the first field with each integrator.

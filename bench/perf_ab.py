@@ -1,12 +1,18 @@
 """``nvs-perf --ab REV``: the working tree's training step against a git revision's, paired.
 
-Both sides run as worker processes started together, each with its own code (the revision in a
-temporary ``git worktree``, imported ahead of the installed package), the same cell, scene,
-seed and thread count. The parent alternates them round by round (A then B, then B then A, ...)
-and times the reference workload (bench.cost) right before and after each side's round, so each
-round gives each side's step in reference units under the load of that moment; the verdict
-pairs the rounds: ratio B / A of the step cost, with a 95 % bootstrap CI
-(``verdicts.compare`` on the logs).
+Every given field × integrator is one cell. For each, both sides run as worker processes
+started together, each with its own code (the revision in a temporary ``git worktree``,
+imported ahead of the installed package), the same cell, scene, seed and thread count. The
+parent alternates them round by round (A then B, then B then A, ...) and times the reference
+workload (bench.cost) right before and after each side's round. A cell's verdict pairs the
+rounds: the ratio working tree / REV of the step's wall seconds (geometric mean of the paired
+rounds), with a 95 % bootstrap CI (``verdicts.compare`` on the logs), and "slower", "faster"
+or "cannot tell" from it (:func:`ab_verdict`); the same ratio in reference units is printed
+beside it. Wall seconds decide: on the rounds of issue 43 their interval was the narrower one
+every time (the reference is a matmul, which load and the thread count move differently from
+a training step), and the alternation already pairs each round with its neighbour's load.
+The exit status is :data:`SLOWER_EXIT` when a cell is slower beyond its interval
+(:func:`exit_code`), so a script can gate on it.
 """
 
 from __future__ import annotations
@@ -29,6 +35,16 @@ from nvsbench.bench.verdicts import MIN_PAIRS, compare
 # one sample is a few ms against a round of seconds, and one scheduler slice can double it.
 REF_SAMPLES = 5
 
+# Rounds per cell when --repeats is not given: twice the pairs a verdict needs (MIN_PAIRS), so a
+# round lost to a burst of load does not leave the default run without an answer.
+AB_ROUNDS = 2 * MIN_PAIRS
+
+# Exit statuses of ``nvs-perf --ab``: 0 no cell slower beyond its interval; 1 a cell could not
+# be timed on a side (its line says why); 2 a misused argument; SLOWER_EXIT a cell is slower.
+SLOWER_EXIT = 3
+
+SLOWER, FASTER, CANNOT_TELL = "slower", "faster", "cannot tell"
+
 # The worker: imports whichever nvsbench comes first on its path, prepares one cell with that
 # code's nvs-perf helpers, then times `steps` steps per line read ("time") until "quit".
 WORKER = r"""
@@ -43,11 +59,24 @@ field, integ, scene, cache, device, steps = sys.argv[2:8]
 overrides = sys.argv[8:]
 with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
     cfg = compose("bench", overrides=[f"scene={scene}"])
+    cfg_cell = compose("bench", overrides=[f"field={field}", f"integrator={integ}", *overrides])
 dataset = load_scene(cfg.scene, cache)
 tr = dataset.split("train")
 rays = rays_from_images(tr.images, tr.poses, tr.focal, dataset.aabb)
 rays = rays.index((rays.far > rays.near).nonzero()[:, 0]).to(device)
 cell = perf.prepare_cell(field, integ, dataset, rays, device=device, overrides=overrides)
+if getattr(cell["integrator"], "renders_images", False):
+    # a step is one whole training view (the harness's batch_loss), on every image's rays
+    from nvsbench.bench.train import batch_loss, make_optimizer
+    views = rays_from_images(tr.images, tr.poses, tr.focal, dataset.aabb).to(device)
+    opt = make_optimizer(cell["field"], float(cfg_cell.field.optim.lr))
+    gen = torch.Generator().manual_seed(0)
+    def image_step():
+        loss, _, _ = batch_loss(cell["field"], cell["integrator"], views, 0, gen, device)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+    cell["step"] = image_step
 for _ in range(2):
     cell["step"]()
 print(json.dumps({"ready": perf.__file__}), flush=True)
@@ -120,22 +149,66 @@ def revision_tree(repo: Path, rev: str, tmp: Path) -> Path:
     return tmp / "path"
 
 
-def ab_verdict(a_units, b_units) -> dict:
-    """Paired rounds → ratio B / A of the step cost (geometric mean) with its 95 % CI and a
-    verdict: A faster / slower / no significant difference; too few below ``MIN_PAIRS``."""
-    la, lb = np.log(np.asarray(a_units)), np.log(np.asarray(b_units))
-    c = compare(lb, la)
+def ab_verdict(tree, rev) -> dict:
+    """Paired rounds → the ratio working tree / REV of the step cost (geometric mean of the
+    paired ratios) with its 95 % CI, and the verdict: :data:`SLOWER` (the whole interval above
+    1), :data:`FASTER` (below 1) or :data:`CANNOT_TELL` (it holds 1, or fewer than
+    ``MIN_PAIRS`` rounds; ``why`` then says which)."""
+    lt, lr = np.log(np.asarray(tree, dtype=float)), np.log(np.asarray(rev, dtype=float))
+    c = compare(lt, lr)
     if c.n < MIN_PAIRS:
-        verdict = f"too few rounds ({c.n} < {MIN_PAIRS})"
+        verdict, why = CANNOT_TELL, f"too few rounds ({c.n} < {MIN_PAIRS})"
+    elif c.low > 0:
+        verdict, why = SLOWER, ""
+    elif c.high < 0:
+        verdict, why = FASTER, ""
     else:
-        verdict = {"better": "faster", "worse": "slower"}.get(c.verdict, c.verdict)
+        verdict, why = CANNOT_TELL, "the interval holds 1"
     return {
         "ratio": math.exp(c.mean),
         "low": math.exp(c.low),
         "high": math.exp(c.high),
         "n": c.n,
         "verdict": verdict,
+        "why": why,
     }
+
+
+def exit_code(verdicts, failed: int = 0) -> int:
+    """``nvs-perf --ab``'s exit status from the cells' verdicts (:func:`ab_verdict`'s
+    ``verdict`` strings) and the number of cells that could not be timed: :data:`SLOWER_EXIT`
+    when a cell is slower beyond its interval, else 1 when a cell failed, else 0."""
+    if any(v == SLOWER for v in verdicts):
+        return SLOWER_EXIT
+    return 1 if failed else 0
+
+
+def ab_line(cell: str, wall: dict, units: dict | None, ms: tuple[float, float]) -> str:
+    """One cell's line: the wall-seconds ratio with its CI and verdict, both sides' median ms
+    per step, and the same ratio in reference units."""
+    why = f" ({wall['why']})" if wall["why"] else ""
+    ref = ""
+    if units is not None:
+        ref = f"; ref units {units['ratio']:.3f} [{units['low']:.3f}, {units['high']:.3f}]"
+    return (
+        f"  {cell:<32} {wall['ratio']:.3f} [{wall['low']:.3f}, {wall['high']:.3f}]  "
+        f"{wall['verdict']}{why}  ({ms[0]:.1f} vs {ms[1]:.1f} ms/step, {wall['n']} rounds{ref})"
+    )
+
+
+def ab_cells(fields: list[str], integrators: list[str], overrides=()) -> list[tuple]:
+    """Every field × integrator given, as ``(field, integrator, why not)``: ``why not`` None
+    for a cell to time, else the reason the pair cannot run (a capability the field lacks).
+    Image rasterisers are timed too (a step is one whole training view)."""
+    from nvsbench.bench import catalog
+    from nvsbench.bench.perf_cells import compose_cell
+
+    out = []
+    for f in fields:
+        for i in integrators:
+            cfg = compose_cell(f, i, overrides)
+            out.append((f, i, catalog.pair_mismatch(cfg.field, cfg.integrator)))
+    return out
 
 
 def ensure_scene(scene: str, cache_dir) -> None:
@@ -149,13 +222,39 @@ def ensure_scene(scene: str, cache_dir) -> None:
     load_scene(cfg.scene, cache_dir)
 
 
-def run_ab(a, device: str) -> int:
-    """Run the A/B for nvs-perf's parsed arguments ``a``; prints the result, returns 0."""
-    repo = Path(__file__).resolve().parent.parent
-    field, integ = a.fields.split(",")[0], a.integrators.split(",")[0]
-    threads = torch.get_num_threads()
+def _time_cell(a, field: str, integ: str, path: Path, threads: int, device, probe):
+    """Both sides' rounds of one cell: the working tree's and REV's :class:`Side`; a RuntimeError
+    (with the side's last error line) when a worker ends."""
     argv = [str(threads), field, integ, a.scene, str(a.cache_dir), device, str(a.steps), *a.set]
+    env = dict(os.environ, OMP_NUM_THREADS=str(threads))
+    env_rev = dict(env, PYTHONPATH=os.pathsep.join([str(path), env.get("PYTHONPATH", "")]))
+    sides = [Side("working tree", argv, env), Side(a.ab, argv, env_rev)]
+    try:
+        for s in sides:
+            s.read()  # ready
+        for k in range(a.repeats):
+            for s in sides if k % 2 == 0 else sides[::-1]:
+                s.round(probe)
+    finally:
+        for s in sides:
+            s.close()
+    return sides
+
+
+def run_ab(a, device: str) -> int:
+    """Run the A/B for nvs-perf's parsed arguments ``a`` on every field × integrator given;
+    prints one line per cell, returns the exit status (:func:`exit_code`)."""
+    repo = Path(__file__).resolve().parent.parent
+    threads = torch.get_num_threads()
+    cells = ab_cells(a.fields.split(","), a.integrators.split(","), a.set)
     probe = cost.ReferenceProbe(device)
+    print(
+        f"[nvs-perf ab] working tree / {a.ab}, step wall seconds (95% CI over paired rounds) on "
+        f"{a.scene}, {threads} threads, {a.repeats} alternating rounds of {a.steps} steps per "
+        "cell; > 1: the working tree is slower",
+        flush=True,
+    )
+    verdicts, failed = [], 0
     with tempfile.TemporaryDirectory(prefix="nvs-perf-ab-") as tmp:
         try:
             path = revision_tree(repo, a.ab, Path(tmp))
@@ -163,41 +262,32 @@ def run_ab(a, device: str) -> int:
             print(f"nvs-perf: error: {e}", file=sys.stderr)
             return 2
         try:
-            ensure_scene(a.scene, a.cache_dir)  # generated once here, not by both workers
-            env = dict(os.environ, OMP_NUM_THREADS=str(threads))
-            env_rev = dict(env, PYTHONPATH=os.pathsep.join([str(path), env.get("PYTHONPATH", "")]))
-            sides = [Side("working tree", argv, env), Side(a.ab, argv, env_rev)]
-            try:
-                for s in sides:
-                    s.read()  # ready
-                for k in range(a.repeats):
-                    for s in sides if k % 2 == 0 else sides[::-1]:
-                        s.round(probe)
-            except RuntimeError as e:
-                print(f"nvs-perf: error: {e}", file=sys.stderr)
-                return 1
-            finally:
-                for s in sides:
-                    s.close()
+            ensure_scene(a.scene, a.cache_dir)  # generated once here, not by every worker
+            for field, integ, why_not in cells:
+                name = f"{field} x {integ}"
+                if why_not is not None:
+                    print(f"  {name:<32} not timed: {why_not}", flush=True)
+                    continue
+                try:
+                    wt, rev = _time_cell(a, field, integ, path, threads, device, probe)
+                except RuntimeError as e:
+                    failed += 1
+                    print(f"  {name:<32} {CANNOT_TELL} (not timed: {e})", flush=True)
+                    continue
+                wall = ab_verdict(wt.step_s, rev.step_s)
+                units = ab_verdict(wt.units, rev.units)
+                ms = (1000 * float(np.median(wt.step_s)), 1000 * float(np.median(rev.step_s)))
+                verdicts.append(wall["verdict"])
+                print(ab_line(name, wall, units, ms), flush=True)
         finally:
             subprocess.run(
                 ["git", "worktree", "remove", "--force", str(Path(tmp) / "tree")],
                 cwd=repo,
                 capture_output=True,
             )
-    wt, rev = sides
-    v = ab_verdict(wt.units, rev.units)
-    w = ab_verdict(wt.step_s, rev.step_s)  # the same rounds paired on wall seconds alone
+    slower = sum(v == SLOWER for v in verdicts)
     print(
-        f"[nvs-perf ab] {field} x {integ} on {a.scene}, {threads} threads, {a.repeats} "
-        f"alternating rounds of {a.steps} steps\n"
-        f"  working tree: {1000 * float(np.median(wt.step_s)):.1f} ms/step, "
-        f"{np.mean(wt.units):.2f} ref units/step\n"
-        f"  {a.ab}: {1000 * float(np.median(rev.step_s)):.1f} ms/step, "
-        f"{np.mean(rev.units):.2f} ref units/step\n"
-        f"  {a.ab} / working tree = {v['ratio']:.3f} [{v['low']:.3f}, {v['high']:.3f}] "
-        f"(95% CI, {v['n']} paired rounds); working tree: {v['verdict']}\n"
-        f"  on wall seconds alone (same rounds): {w['ratio']:.3f} [{w['low']:.3f}, "
-        f"{w['high']:.3f}]; working tree: {w['verdict']}"
+        f"[nvs-perf ab] {slower} of {len(verdicts)} timed cells slower than {a.ab}"
+        + (f", {failed} not timed" if failed else "")
     )
-    return 0
+    return exit_code(verdicts, failed)

@@ -20,6 +20,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -106,8 +107,7 @@ class Side:
     def read(self) -> dict:
         line = self.proc.stdout.readline()
         if not line:
-            err = self.proc.stderr.read().strip().splitlines()
-            raise RuntimeError(f"{self.name}: worker ended: {err[-1] if err else 'no output'}")
+            raise RuntimeError(f"{self.name}: worker ended: {last_error(self.proc.stderr.read())}")
         return json.loads(line)
 
     def round(self, probe: cost.ReferenceProbe) -> None:
@@ -127,6 +127,15 @@ class Side:
                 self.proc.wait(timeout=30)
             except (OSError, subprocess.TimeoutExpired):
                 self.proc.kill()
+
+
+def last_error(stderr: str) -> str:
+    """The line of a worker's stderr that says why it ended: the last exception line (``Name:
+    message``, a traceback's last; Hydra's errors go on with search-path lines), else the last
+    line."""
+    lines = [ln.strip() for ln in stderr.strip().splitlines() if ln.strip()]
+    raised = [ln for ln in lines if re.match(r"[A-Za-z_][\w.]*(Error|Exception)\b", ln)]
+    return (raised or lines or ["no output"])[-1]
 
 
 def revision_tree(repo: Path, rev: str, tmp: Path) -> Path:

@@ -86,6 +86,19 @@ def test_ab_line_names_the_cell_ratio_interval_and_verdict():
     assert "cannot tell (too few rounds (3 < 5))" in perf_ab.ab_line("c", few, None, (1, 1))
 
 
+def test_a_workers_error_is_its_exception_line():
+    hydra = (
+        "Traceback (most recent call last):\n  File ...\n"
+        "hydra.errors.MissingConfigException: In 'bench': Could not find 'integrator/splat'\n"
+        "\nAvailable options in 'integrator':\n\tquadrature\nConfig search path:\n"
+        "\tprovider=schema, path=structured://\n"
+    )
+    assert perf_ab.last_error(hydra).endswith("Could not find 'integrator/splat'")
+    assert perf_ab.last_error("  ...\nValueError: bad\n") == "ValueError: bad"
+    assert perf_ab.last_error("killed\n") == "killed"
+    assert perf_ab.last_error("") == "no output"
+
+
 def test_ab_cells_are_every_field_by_every_integrator():
     cells = perf_ab.ab_cells(["ours_grid", "nerf"], ["quadrature", "ours_unbiased"])
     assert [(f, i) for f, i, _ in cells] == [

@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # The speed check of a change to the hot paths (docs/design.md §10): `nvs-perf --ab` of the
 # working tree against REV on a fixed, small set of cells, every field of the sweep once (the
-# exact-optical-depth grids with the opacity-inversion integrator ours_unbiased, the others with
-# quadrature) and gaussians x splat, at one thread, then the cells that got slower.
+# grids with the opacity-inversion integrator ours_unbiased, the others with quadrature) and
+# gaussians x splat, at one thread, then the cells that got slower.
 #
 #   scripts/perf_check.sh [REV]   REV: a commit, branch or tag (default: the merge base with main)
 #

@@ -17,9 +17,9 @@ rerun: false          # true: rerun a completed cell (the old record moves to hi
 threads: null         # torch threads; null = cores / n_jobs
 n_jobs: 1             # parallel workers of the launcher (sets the thread split)
 # true: a field runs only with the integrators its config's sweep_with names (the experiments
-# that sweep every field set it; bench/catalog.py). Not in the cell's identity.
+# that sweep every field set it; bench/config/catalog.py). Not in the cell's identity.
 restrict_pairs: false
-compile: false        # torch.compile the field (bench/compile.py); compile_s is recorded apart
+compile: false        # torch.compile the field (bench/cell/compile.py); compile_s is recorded apart
 # Vector width of torch's CPU kernels: reproducible = AVX2 on an x86 CPU with AVX-512 (the same
 # numbers on every x86-64 machine with AVX2; measured cost in docs/design.md §12), fast = the
 # widest the CPU has. ATEN_CPU_CAPABILITY in the environment wins. Recorded, not in the hash.
@@ -51,4 +51,4 @@ hydra:
     # After a multirun: ok / failed / skipped and each failed cell's error; nvs-bench then exits
     # 1 if any cell failed. Experiments add their report callback beside it.
     summary:
-      _target_: nvsbench.bench.sweep.SweepSummary
+      _target_: nvsbench.bench.records.sweep.SweepSummary

@@ -19,7 +19,7 @@ table_n: [8, 32, 128]                 # budgets of the summary tables
 # it is stochastic under train=True, and optional overrides:
 #   density: {min, per_sample} -> n_density = max(min, round(per_sample N)) density-only samples
 #   kwargs: fixed constructor overrides
-#   gap_correction: add the analytic ΔJ (bench.oned.gap_correction) to the density Jacobian
+#   gap_correction: add the analytic ΔJ (bench.oned.study.gap_correction) to the density Jacobian
 estimators:
   quadrature:
     integrator: quadrature

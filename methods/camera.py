@@ -25,7 +25,7 @@ class Camera:
     """One view: ``c2w`` ``[4, 4]`` camera-to-world (OpenGL), ``focal`` in pixels, image size.
 
     Methods give the world → view transform (``p_view = R x + t``, depth along +z) and the
-    rays through every pixel centre (the same rays ``bench.data.rays_from_images`` makes).
+    rays through every pixel centre (the same rays ``bench.cell.data.rays_from_images`` makes).
     """
 
     c2w: Tensor

@@ -42,9 +42,9 @@ def hydra_main(cfg: DictConfig) -> None:
 
 def main() -> None:
     """``nvs-scene``: a misused command line or config is refused in one line (exit 2) before
-    anything is rendered (``nvsbench.bench.entry``)."""
-    from nvsbench.bench.config_schema import check_scene_cli
-    from nvsbench.bench.entry import hydra_preflight
+    anything is rendered (``nvsbench.bench.config.entry``)."""
+    from nvsbench.bench.config.entry import hydra_preflight
+    from nvsbench.bench.config.schema import check_scene_cli
 
     hydra_preflight("nvs-scene", "scene_cli", check_scene_cli)
     hydra_main()

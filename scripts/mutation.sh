@@ -3,7 +3,7 @@
 # tens of minutes). See docs/mutation.md for how to read the output and the known survivors.
 #
 #   scripts/mutation.sh                          # every module below
-#   scripts/mutation.sh bench/verdicts.py        # only the listed module(s)
+#   scripts/mutation.sh bench/stats/verdicts.py        # only the listed module(s)
 #   MAX=40 scripts/mutation.sh                   # at most 40 mutants per module (a fixed sample)
 #   LINES=300-420 scripts/mutation.sh methods/fields/grid_optical_depth.py
 #   LIST=1 scripts/mutation.sh                   # list the mutants, run nothing
@@ -16,7 +16,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 TARGETS=(
-  "bench/metrics.py :: tests/test_metrics.py"
+  "bench/stats/metrics.py :: tests/test_metrics.py"
   "methods/integrators/compositing.py :: tests/test_integrators_analytic.py tests/test_integrators_functions.py -k 'analytic or compositing or midpoint or docstring or accumulate or stratified_bins'"
   "methods/integrators/estimators.py :: tests/test_integrators_analytic.py tests/test_integrators_functions.py -k 'analytic or estimators or docstring or fractions'"
   "methods/integrators/inversion.py :: tests/test_integrators_analytic.py tests/test_integrators_functions.py -k 'analytic or levels_to_tau or ift or opaque or docstring or regularised'"
@@ -27,10 +27,10 @@ TARGETS=(
   "methods/fields/grid_cubics.py :: tests/test_grid_optical_depth.py"
   "methods/numerics/numpy_route.py :: tests/test_grid_optical_depth.py"
   "methods/numerics/newton.py :: tests/test_grid_optical_depth.py tests/test_fourier_bilinear.py"
-  "bench/verdicts.py :: tests/test_verdicts.py -k 'not report'"
-  "bench/published.py :: tests/test_published.py tests/test_nerf_synthetic.py -k 'test_published or kendall or rank_agreement or cites or reads_the_published or refused or no_suite'"
-  "bench/results.py :: tests/test_results.py"
-  "bench/claims.py :: tests/test_claims.py -k 'not two_processes'"
+  "bench/stats/verdicts.py :: tests/test_verdicts.py -k 'not report'"
+  "bench/stats/published.py :: tests/test_published.py tests/test_nerf_synthetic.py -k 'test_published or kendall or rank_agreement or cites or reads_the_published or refused or no_suite'"
+  "bench/records/results.py :: tests/test_results.py"
+  "bench/records/claims.py :: tests/test_claims.py -k 'not two_processes'"
 )
 
 PY="${PYTHON:-.venv/bin/python}"

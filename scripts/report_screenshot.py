@@ -4,7 +4,7 @@
 
 writes ``reports/quick_html.png`` beside the page (``-o`` to choose): the first scene's
 interactive part (heat map, curves with one point hovered, the image comparison). With
-``--full``, the whole page. Needs Chromium and websocket-client (see bench/browser.py).
+``--full``, the whole page. Needs Chromium and websocket-client (see bench/report/browser.py).
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from nvsbench.bench import browser
+from nvsbench.bench.report import browser
 
 
 def main(argv=None) -> int:

@@ -45,6 +45,6 @@ if ! "$PY" -c "import torch" >/dev/null 2>&1; then
 fi
 "$PY" -m pip install -q -e ".[test]"
 # LPIPS's linear-head weights ship in the lpips wheel; its declared torchvision dependency is
-# not needed (bench/lpips_metric.py builds the backbone itself) and would replace torch.
+# not needed (bench/stats/lpips.py builds the backbone itself) and would replace torch.
 "$PY" -m pip install -q --no-deps "lpips==0.1.4" || echo "setup: lpips not installed (LPIPS stays null)" >&2
 "$PY" -c "import torch, pyrender; print('setup: torch', torch.__version__, '| ok')"

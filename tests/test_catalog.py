@@ -1,4 +1,4 @@
-"""What a sweep of "every" field / integrator covers (bench/catalog.py), written once."""
+"""What a sweep of "every" field / integrator covers (bench/config/catalog.py), written once."""
 
 from __future__ import annotations
 
@@ -12,9 +12,10 @@ from hydra.core.global_hydra import GlobalHydra
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from omegaconf import OmegaConf
 
-from nvsbench.bench import catalog, perf
-from nvsbench.bench import results as R
-from nvsbench.bench.run import identity_config
+from nvsbench.bench.cell.run import identity_config
+from nvsbench.bench.config import catalog
+from nvsbench.bench.perf import cli as perf
+from nvsbench.bench.records import results as R
 from nvsbench.configs import CONFIG_DIR
 
 # The sweeps of every field x every integrator (standard and nerf_synthetic: every field, one
@@ -91,7 +92,7 @@ def test_every_field_sweeps_with_quadrature_and_gaussians_with_splat(experiment,
     cells = expand(experiment, CONFIG_DIR, *extra)
     assert {c["field"] for c in cells} == set(catalog.every("field"))
     assert {c["integrator"] for c in cells} == {"quadrature", "splat"}
-    # the cells that run: each field with its compatible, swept pair (bench/catalog.py)
+    # the cells that run: each field with its compatible, swept pair (bench/config/catalog.py)
     load = lambda g, n: OmegaConf.load(CONFIG_DIR / g / f"{n}.yaml")  # noqa: E731
     run = {
         (c["field"], c["integrator"])

@@ -8,8 +8,8 @@ import os
 import subprocess
 import sys
 
-from nvsbench.bench.catalog import compatible_pairs
-from nvsbench.bench.results import STATUS_OK, find_records
+from nvsbench.bench.config.catalog import compatible_pairs
+from nvsbench.bench.records.results import STATUS_OK, find_records
 from nvsbench.configs import CONFIG_DIR
 
 FIELDS = ["nerf", "nerf_sh", "nsvf", "dvgo", "plenoxels", "ngp", "ours_grid"]
@@ -31,7 +31,7 @@ def test_every_field_trains_on_lego_city_with_every_integrator(tmp_path):
     cmd = [
         sys.executable,
         "-m",
-        "nvsbench.bench.run",
+        "nvsbench.bench.cell.run",
         "-m",
         *TINY_CITY,
         f"field={','.join(FIELDS)}",

@@ -11,8 +11,8 @@ import threading
 import time
 from dataclasses import asdict, replace
 
-from nvsbench.bench import claims
-from nvsbench.bench.results import find_records
+from nvsbench.bench.records import claims
+from nvsbench.bench.records.results import find_records
 
 TIMEOUT_S = 3600.0
 
@@ -132,7 +132,7 @@ def test_two_processes_on_one_cell_train_it_once(tmp_path, lego_brick_32):
     cmd = [
         sys.executable,
         "-m",
-        "nvsbench.bench.run",
+        "nvsbench.bench.cell.run",
         "scene=blender",
         f"scene.path={lego_brick_32.root}",
         "field=plenoxels",

@@ -118,7 +118,7 @@ def test_nvs_perf(work, args, expect):
     ],
 )
 def test_nvs_report_in_process(work, capsys, monkeypatch, args, expect):
-    from nvsbench.bench import report
+    from nvsbench.bench.report import writer as report
 
     monkeypatch.chdir(work)
     assert report.main(args) == 2
@@ -147,7 +147,7 @@ def test_nvs_report_in_process(work, capsys, monkeypatch, args, expect):
     ],
 )
 def test_nvs_perf_in_process(work, capsys, monkeypatch, args, expect):
-    from nvsbench.bench import perf
+    from nvsbench.bench.perf import cli as perf
 
     monkeypatch.chdir(work)
     assert perf.main(args) == 2

@@ -1,13 +1,14 @@
-"""The compiled training step (bench.compile, inductor C++) gives eager's loss and gradients."""
+"""The compiled training step (bench.cell.compile, inductor C++) gives eager's loss and
+gradients."""
 
 from __future__ import annotations
 
 import pytest
 import torch
 
-from nvsbench.bench.compile import compile_for_training
-from nvsbench.bench.data import RayBatch
-from nvsbench.bench.train import step_loss
+from nvsbench.bench.cell.compile import compile_for_training
+from nvsbench.bench.cell.data import RayBatch
+from nvsbench.bench.cell.train import step_loss
 from nvsbench.methods.fields.nerf import NeRF
 from nvsbench.methods.integrators.quadrature import Quadrature
 from nvsbench.methods.rays import Rays

@@ -1,6 +1,6 @@
-"""The config schema (bench/config_schema.py): every shipped config passes, each misuse is one
-``ConfigError`` naming the key, and the preflight of the Hydra apps (bench/entry.py) refuses a
-misused command line in one line before any work. Compose only: nothing trains."""
+"""The config schema (bench/config/schema.py): every shipped config passes, each misuse is one
+``ConfigError`` naming the key, and the preflight of the Hydra apps (bench/config/entry.py) refuses
+a misused command line in one line before any work. Compose only: nothing trains."""
 
 from __future__ import annotations
 
@@ -10,10 +10,10 @@ import pytest
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
-from nvsbench.bench import config_schema as S
-from nvsbench.bench import entry
-from nvsbench.bench.results import config_hash
-from nvsbench.bench.run import identity_config  # registers the suite resolvers
+from nvsbench.bench.cell.run import identity_config  # registers the suite resolvers
+from nvsbench.bench.config import entry
+from nvsbench.bench.config import schema as S
+from nvsbench.bench.records.results import config_hash
 from nvsbench.configs import CONFIG_DIR
 
 
@@ -285,7 +285,8 @@ def test_sweep_cells_are_the_first_cell_and_each_value_once(tmp_path):
 def test_a_cell_wrong_only_in_combination_fails_in_its_job_before_its_dataset(tmp_path):
     """The preflight checks each swept value once, so min 60 (with max 85) and max 50 (with
     min 5) pass; the cell (60, 50) is refused by its own job: a failed cell, no dataset."""
-    from nvsbench.bench import run, sweep
+    from nvsbench.bench.cell import run
+    from nvsbench.bench.records import sweep
 
     cfg = compose_bench(
         "scene.min_elevation_deg=60",

@@ -10,7 +10,7 @@ from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 from omegaconf import OmegaConf, open_dict
 
-from nvsbench.bench.run import resolve_steps
+from nvsbench.bench.cell.run import resolve_steps
 from nvsbench.methods.camera import Camera
 from nvsbench.methods.fields.base import SplatGaussians, has_capability
 from nvsbench.methods.integrators.base import Integrator, RenderOut
@@ -101,7 +101,7 @@ def test_sweep_rule_and_default_backend_stay_out_of_the_cell_identity():
     """Which sweeps run a pair (sweep_with, restrict_pairs) and splat's default rasteriser are
     not what a cell measures: the identity (and hash) is the one they had before those keys
     existed; another backend is part of it."""
-    from nvsbench.bench.run import identity_config
+    from nvsbench.bench.cell.run import identity_config
 
     cfg = compose_bench("experiment=quick", "field=gaussians", "integrator=splat")
     assert cfg.restrict_pairs is True and list(cfg.field.sweep_with) == ["splat"]

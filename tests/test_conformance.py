@@ -31,8 +31,8 @@ import torch
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
-from nvsbench.bench.data import rays_from_images
-from nvsbench.bench.train import image_step_loss, step_loss, train_field
+from nvsbench.bench.cell.data import rays_from_images
+from nvsbench.bench.cell.train import image_step_loss, step_loss, train_field
 from nvsbench.configs import CONFIG_DIR
 from nvsbench.methods.camera import Camera
 from nvsbench.methods.fields.base import CapabilityError, ExactOpticalDepth
@@ -258,7 +258,7 @@ def test_short_fit_on_images(field_path, integrator_path, fit_rays):
     fcfg, field, integ = build(field_path, integrator_path)
     if not integ.renders_images or integ.missing_capabilities(field):
         pytest.skip(f"{integrator_path.stem} x {field_path.stem}: not an image pair")
-    from nvsbench.bench.evaluate import pixel_psnr
+    from nvsbench.bench.cell.evaluate import pixel_psnr
 
     before = pixel_psnr(field, integ, probe)
     train_field(

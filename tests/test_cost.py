@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from nvsbench.bench import cost
+from nvsbench.bench.stats import cost
 
 STEP_S, REF_S = 0.010, 0.004  # an idle step and an idle reference
 STEPS, EVERY = 2000, 25  # a reference sample every 25 steps
@@ -196,7 +196,7 @@ def test_reference_timing_reports_medians():
 def test_equal_time_idle_constant_needs_a_given_value_above_one_thread():
     from omegaconf import OmegaConf
 
-    from nvsbench.bench.budget import idle_reference_seconds
+    from nvsbench.bench.cell.budget import idle_reference_seconds
 
     recs = [
         {

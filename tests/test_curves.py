@@ -10,9 +10,9 @@ import torch
 from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
-from nvsbench.bench.data import rays_from_images
-from nvsbench.bench.evaluate import checkpoint_steps, curve_pixels, pixel_psnr
-from nvsbench.bench.train import train_field
+from nvsbench.bench.cell.data import rays_from_images
+from nvsbench.bench.cell.evaluate import checkpoint_steps, curve_pixels, pixel_psnr
+from nvsbench.bench.cell.train import train_field
 from nvsbench.configs import CONFIG_DIR
 
 STEPS = 8
@@ -157,7 +157,7 @@ def test_reference_samples_are_off_the_clock_and_do_not_change_training(tiny):
 
 
 def test_step_flops_counts_one_step_on_a_copy(tiny, lego_brick_32):
-    from nvsbench.bench.train import step_flops
+    from nvsbench.bench.cell.train import step_flops
 
     tr, field = tiny()
     split = lego_brick_32.split("train")

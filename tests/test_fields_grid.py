@@ -350,8 +350,8 @@ def one_thread():
 
 @pytest.mark.parametrize("name", list(OVERFIT))
 def test_overfit_lego_brick(name, lego_brick_32, one_thread):
-    from nvsbench.bench.data import rays_from_images
-    from nvsbench.bench.train import train_field
+    from nvsbench.bench.cell.data import rays_from_images
+    from nvsbench.bench.cell.train import train_field
     from nvsbench.methods.integrators.quadrature import Quadrature
 
     make, steps, batch, lr, samples, factor = OVERFIT[name]

@@ -327,8 +327,8 @@ OVERFIT = {
 
 @pytest.mark.parametrize("name", sorted(OVERFIT))
 def test_overfit_lego_brick(name, lego_brick_32):
-    from nvsbench.bench.data import rays_from_images
-    from nvsbench.bench.train import train_field
+    from nvsbench.bench.cell.data import rays_from_images
+    from nvsbench.bench.cell.train import train_field
     from nvsbench.methods.integrators.quadrature import Quadrature
 
     make, steps, batch, lr, n_samples, factor = OVERFIT[name]

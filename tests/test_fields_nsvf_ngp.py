@@ -191,8 +191,8 @@ OVERFIT_FACTOR = 4.0
 
 
 def _overfit(field, ds, steps, lr, batch_rays=256, n_samples=16):
-    from nvsbench.bench.data import rays_from_images
-    from nvsbench.bench.train import train_field
+    from nvsbench.bench.cell.data import rays_from_images
+    from nvsbench.bench.cell.train import train_field
 
     tr = ds.split("train")
     data = rays_from_images(tr.images, tr.poses, tr.focal, ds.aabb)

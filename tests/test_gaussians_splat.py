@@ -17,11 +17,11 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from nvsbench.bench import catalog
-from nvsbench.bench.data import composite_render, rays_from_images
-from nvsbench.bench.evaluate import pixel_psnr, render_batch, render_view
-from nvsbench.bench.metrics import ssim_reference
-from nvsbench.bench.train import carry_optimizer_state, make_optimizer, train_field
+from nvsbench.bench.cell.data import composite_render, rays_from_images
+from nvsbench.bench.cell.evaluate import pixel_psnr, render_batch, render_view
+from nvsbench.bench.cell.train import carry_optimizer_state, make_optimizer, train_field
+from nvsbench.bench.config import catalog
+from nvsbench.bench.stats.metrics import ssim_reference
 from nvsbench.configs import CONFIG_DIR
 from nvsbench.methods.camera import Camera
 from nvsbench.methods.fields.base import CapabilityError, SplatGaussians, Splats

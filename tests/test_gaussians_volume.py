@@ -9,7 +9,7 @@ import math
 import pytest
 import torch
 
-from nvsbench.bench.train import make_optimizer
+from nvsbench.bench.cell.train import make_optimizer
 from nvsbench.methods.fields.base import ExactOpticalDepth
 from nvsbench.methods.fields.gaussian_density import (
     GaussianParams,

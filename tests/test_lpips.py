@@ -1,4 +1,4 @@
-"""LPIPS plumbing (bench/lpips_metric.py, bench/evaluate.add_lpips) against the ``lpips``
+"""LPIPS plumbing (bench/stats/lpips.py, bench/evaluate.add_lpips) against the ``lpips``
 package's own network code on the same weights.
 
 No ImageNet weights are needed: a randomly initialised backbone is saved in torchvision's
@@ -19,9 +19,9 @@ import numpy as np
 import pytest
 import torch
 
-from nvsbench.bench import lpips_metric as L
-from nvsbench.bench.evaluate import add_lpips, read_png, save_png
-from nvsbench.bench.metrics import quantize_uint8
+from nvsbench.bench.cell.evaluate import add_lpips, read_png, save_png
+from nvsbench.bench.stats import lpips as L
+from nvsbench.bench.stats.metrics import quantize_uint8
 
 HAVE_LPIPS = importlib.util.find_spec("lpips") is not None
 needs_lpips = pytest.mark.skipif(

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from skimage.metrics import structural_similarity
 
-from nvsbench.bench.data import composite_background
-from nvsbench.bench.metrics import (
+from nvsbench.bench.cell.data import composite_background
+from nvsbench.bench.stats.metrics import (
     PROTOCOL,
     gaussian_window,
     image_metrics,

@@ -10,8 +10,8 @@ import pandas as pd
 import pytest
 from hydra import compose, initialize_config_dir
 
-from nvsbench.bench import published
-from nvsbench.bench.results import find_records
+from nvsbench.bench.records.results import find_records
+from nvsbench.bench.stats import published
 from nvsbench.scenes import suite
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
@@ -53,7 +53,7 @@ def suite_sweep(fake_suite, tmp_path_factory):
     """The experiment on the fake suite: 2 scenes x 2 fields x quadrature at a tiny budget."""
     out = tmp_path_factory.mktemp("sweep")
     proc = run(
-        "nvsbench.bench.run",
+        "nvsbench.bench.cell.run",
         "-m",
         "experiment=nerf_synthetic",
         f"suite_root={fake_suite}",
@@ -119,8 +119,8 @@ def test_report_puts_each_scene_beside_the_papers(suite_sweep):
 
 
 def test_same_cell_has_one_identity_wherever_the_suite_sits(tmp_path):
-    from nvsbench.bench.results import config_hash
-    from nvsbench.bench.run import cell_dir, identity_config
+    from nvsbench.bench.cell.run import cell_dir, identity_config
+    from nvsbench.bench.records.results import config_hash
 
     dirs = []
     for root in (tmp_path / "a", tmp_path / "elsewhere" / "b"):
@@ -138,7 +138,7 @@ def test_same_cell_has_one_identity_wherever_the_suite_sits(tmp_path):
 
 def test_missing_suite_root_is_a_one_line_error(tmp_path):
     proc = run(
-        "nvsbench.bench.run",
+        "nvsbench.bench.cell.run",
         "-m",
         "experiment=nerf_synthetic",
         "suite_root=/nonexistent/nerf_synthetic",
@@ -224,7 +224,7 @@ def test_every_paper_file_cites_its_table_and_its_scenes_average_to_its_mean():
 
 
 def test_report_reads_the_published_means_and_the_seed_study_from_configs():
-    from nvsbench.bench.report_tables import PAPERS_PUBLISHED, SEED_PUBLISHED
+    from nvsbench.bench.report.tables import PAPERS_PUBLISHED, SEED_PUBLISHED
 
     assert ("dvgo", "DVGO (Sun et al. 2022)", 31.95, 0.957) in PAPERS_PUBLISHED
     assert ("ngp", "Instant-NGP (Müller et al. 2022)", 33.18, None) in PAPERS_PUBLISHED

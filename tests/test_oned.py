@@ -11,15 +11,15 @@ import numpy as np
 import pandas as pd
 from omegaconf import OmegaConf
 
-from nvsbench.bench.oned import CONFIG_DIR, headline, run_study
-from nvsbench.bench.oned_findings import (
+from nvsbench.bench.oned.findings import (
     FALLS_FACTOR,
     floor_findings,
     gap_term_finding,
     gradient_findings,
     trend,
 )
-from nvsbench.bench.oned_report import write_report
+from nvsbench.bench.oned.report import write_report
+from nvsbench.bench.oned.study import CONFIG_DIR, headline, run_study
 
 COLUMNS = {
     "scene",
@@ -85,7 +85,7 @@ def test_cli_writes_only_into_out(tmp_path):
     env = dict(os.environ)
     root = str(Path(__file__).resolve().parents[1])
     env["PYTHONPATH"] = root + os.pathsep + env.get("PYTHONPATH", "")
-    code = "from bench.oned import main; main()"
+    code = "from bench.oned.cli import main; main()"
     r = subprocess.run(
         [
             sys.executable,

@@ -1,7 +1,7 @@
 """ours_mis: the value of ours_unbiased, a density gradient that converges (issue 12).
 
 Analytic references: the closed-form colour and Jacobian of the 1D profiles
-(``Volume1DField.exact``), and the analytic gap term ΔJ (``bench.oned.gap_correction``).
+(``Volume1DField.exact``), and the analytic gap term ΔJ (``bench.oned.study.gap_correction``).
 """
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from nvsbench.bench.oned import _jacobians, gap_correction
+from nvsbench.bench.oned.study import _jacobians, gap_correction
 from nvsbench.methods.fields.volume1d import Volume1DField
 from nvsbench.methods.integrators.opacity_inversion import OursUnbiased
 from nvsbench.methods.integrators.ours_mis import OursMIS, mis_density_path, mis_weights

@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from nvsbench.bench.data import composite_background
-from nvsbench.bench.metrics import psnr, quantize_uint8
+from nvsbench.bench.cell.data import composite_background
+from nvsbench.bench.stats.metrics import psnr, quantize_uint8
 
 SCRIPT = Path(__file__).resolve().parents[1] / "bench" / "peers" / "nerfacto.py"
 
@@ -75,7 +75,7 @@ def test_seed_everything_seeds_pythons_random(peer):
 
     import torch
 
-    from nvsbench.bench.train import frozen_rng
+    from nvsbench.bench.cell.train import frozen_rng
 
     def draws():
         return random.sample(range(100), k=100), np.random.rand(3).tolist(), torch.rand(3).tolist()

@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from nvsbench.bench import perf, perf_ab
-from nvsbench.bench.verdicts import MIN_PAIRS
+from nvsbench.bench.perf import ab as perf_ab
+from nvsbench.bench.perf import cli as perf
+from nvsbench.bench.stats.verdicts import MIN_PAIRS
 
 
 def test_reference_columns_divide_each_round_by_its_own_reference():

@@ -4,7 +4,7 @@ import pandas as pd
 import pytest
 from omegaconf import OmegaConf
 
-from nvsbench.bench.perf import add_step_ratio, state_note, warm_up_steps
+from nvsbench.bench.perf.cli import add_step_ratio, state_note, warm_up_steps
 
 
 def test_step_ratio_is_per_field_and_compile_variant():
@@ -42,7 +42,7 @@ def test_state_note_names_the_state():
 def test_a_cell_that_failed_to_prepare_keeps_its_own_error():
     """nvs-perf records a cell whose preparation raised with that error; measuring must skip
     it (it has no field to time) rather than replace the error with a KeyError."""
-    from nvsbench.bench.perf import measure_cells
+    from nvsbench.bench.perf.cli import measure_cells
 
     failed = {"field_name": "ours_grid", "integ_name": "ours_unbiased", "error": "RuntimeError: x"}
     rows = measure_cells([failed], None, steps=1, repeats=1, device="cpu", peak_gflops=1.0)

@@ -8,7 +8,7 @@ import math
 import pandas as pd
 import pytest
 
-from nvsbench.bench import published
+from nvsbench.bench.stats import published
 
 PAPER = """field: {field}
 label: {field} paper

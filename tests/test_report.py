@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from nvsbench.bench import report
-from nvsbench.bench.results import SCHEMA_VERSION, config_hash, write_json_atomic
+from nvsbench.bench.records.results import SCHEMA_VERSION, config_hash, write_json_atomic
+from nvsbench.bench.report import writer as report
 
 
 def make_record(
@@ -122,7 +122,7 @@ def test_several_seeds_get_a_seed_column_and_a_mean_table(tmp_path):
 def test_perf_table_numbers_read_without_exponents():
     import pandas as pd
 
-    from nvsbench.bench.perf import perf_table
+    from nvsbench.bench.perf.cli import perf_table
 
     df = pd.DataFrame(
         {
@@ -156,7 +156,7 @@ def test_provenance_names_the_cpu_kernels_the_records_ran_on(tmp_path):
 
     import torch
 
-    from nvsbench.bench.results import machine_info
+    from nvsbench.bench.records.results import machine_info
 
     assert machine_info("cpu")["cpu_capability"] == torch.backends.cpu.get_cpu_capability()
     results = tmp_path / "results"
@@ -168,7 +168,8 @@ def test_provenance_names_the_cpu_kernels_the_records_ran_on(tmp_path):
     out = tmp_path / "p.md"
     report.main([str(results), "-o", str(out)])
     assert "; torch CPU kernels: AVX2, AVX512\n" in out.read_text()
-    # and the setting that chose them, where the records name it (bench.resources.pin_cpu_kernels)
+    # and the setting that chose them, where the records name it
+    # (bench.cell.resources.pin_cpu_kernels)
     for mode, path in zip(
         ("fast", "reproducible"), sorted(results.rglob("result.json")), strict=False
     ):

@@ -6,8 +6,9 @@ import json
 
 import numpy as np
 
-from nvsbench.bench import report, report_cost
-from nvsbench.bench.results import SCHEMA_VERSION, config_hash, write_json_atomic
+from nvsbench.bench.records.results import SCHEMA_VERSION, config_hash, write_json_atomic
+from nvsbench.bench.report import cost as report_cost
+from nvsbench.bench.report import writer as report
 
 REF_S = 0.004
 
@@ -189,7 +190,7 @@ def test_idle_seconds_use_one_constant_for_the_report(tmp_path):
 
 
 def report_cost_records(results):
-    from nvsbench.bench.results import find_records
+    from nvsbench.bench.records.results import find_records
 
     return find_records(results)
 

@@ -1,6 +1,6 @@
 """The HTML report (``nvs-report --html``) and the small-multiple figures, on synthetic
 records with saved renders; the page is checked in headless Chromium over its DevTools protocol
-(bench/browser.py): it loads from disk with no console error, a table sorts on a real click,
+(bench/report/browser.py): it loads from disk with no console error, a table sorts on a real click,
 hovering a curve point reads the cell, and the image comparison switches cells."""
 
 from __future__ import annotations
@@ -13,9 +13,10 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from nvsbench.bench import browser, report
-from nvsbench.bench.report_figures import hardest_box
-from nvsbench.bench.results import SCHEMA_VERSION, config_hash, write_json_atomic
+from nvsbench.bench.records.results import SCHEMA_VERSION, config_hash, write_json_atomic
+from nvsbench.bench.report import browser
+from nvsbench.bench.report import writer as report
+from nvsbench.bench.report.figures import hardest_box
 
 FIELDS = ("dvgo", "nerf")
 INTEGRATORS = ("hierarchical", "ours_trapezoid", "quadrature")
@@ -259,7 +260,7 @@ def test_heat_frame_deltas_and_ties_follow_the_paired_ci():
     copy 1 dB lower (noise far smaller) does not."""
     import pandas as pd
 
-    from nvsbench.bench.report_tables import heat_frame, heat_table
+    from nvsbench.bench.report.tables import heat_frame, heat_table
 
     rng = np.random.default_rng(0)
     base = rng.uniform(20, 30, 12)

@@ -14,8 +14,14 @@ import subprocess
 import sys
 from pathlib import Path
 
-from nvsbench.bench import report, reproduce
-from nvsbench.bench.results import SCHEMA_VERSION, config_hash, find_records, write_json_atomic
+from nvsbench.bench.records import reproduce
+from nvsbench.bench.records.results import (
+    SCHEMA_VERSION,
+    config_hash,
+    find_records,
+    write_json_atomic,
+)
+from nvsbench.bench.report import writer as report
 
 BIN = Path(sys.executable).parent
 # Per-view PSNRs of four configurations: every pair differs by > 1 dB on every view, so each
@@ -298,7 +304,7 @@ def in_fresh_process(code: str, **env: str) -> str:
     return p.stdout.strip().splitlines()[-1]
 
 
-PIN = "from nvsbench.bench.resources import pin_cpu_kernels as pin; import torch; "
+PIN = "from nvsbench.bench.cell.resources import pin_cpu_kernels as pin; import torch; "
 
 
 def test_cpu_kernels_pin_takes_effect_before_the_first_dispatch():

@@ -10,7 +10,7 @@ import sys
 
 import pytest
 
-from nvsbench.bench import results as R
+from nvsbench.bench.records import results as R
 
 
 def record(status: str = R.STATUS_OK, **extra) -> dict:

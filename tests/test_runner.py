@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from nvsbench.bench.evaluate import recompute_metrics
-from nvsbench.bench.results import InvalidRecord, find_records, read_record
+from nvsbench.bench.cell.evaluate import recompute_metrics
+from nvsbench.bench.records.results import InvalidRecord, find_records, read_record
 
 # A tiny scene and cheap cells: these tests check the runner, not quality.
 TINY = [
@@ -40,7 +40,7 @@ def nvs_bench(
     tmp: Path, *overrides: str, multirun: bool = False, rc: int = 0, scene: list[str] = TINY
 ) -> subprocess.CompletedProcess:
     """Run ``nvs-bench`` on the tiny scene and check its exit status is ``rc``."""
-    cmd = [sys.executable, "-m", "nvsbench.bench.run"]
+    cmd = [sys.executable, "-m", "nvsbench.bench.cell.run"]
     if multirun:
         cmd.append("-m")
     cache = _CACHE.get("dir", tmp / "cache")
@@ -80,7 +80,7 @@ def test_multirun_writes_one_record_per_cell(sweep_dir):
 
 
 def test_record_has_its_anytime_curve_at_the_planned_checkpoints(sweep_dir):
-    from nvsbench.bench.evaluate import checkpoint_steps
+    from nvsbench.bench.cell.evaluate import checkpoint_steps
 
     for r in records(sweep_dir):
         curve = r["curve"]
@@ -93,7 +93,7 @@ def test_record_has_its_anytime_curve_at_the_planned_checkpoints(sweep_dir):
 
 
 def test_record_carries_cpu_time_load_and_the_reference_cost(sweep_dir):
-    from nvsbench.bench import cost
+    from nvsbench.bench.stats import cost
 
     for r in records(sweep_dir):
         t, c = r["timing"], r["cost"]
@@ -123,7 +123,7 @@ def test_record_carries_cpu_time_load_and_the_reference_cost(sweep_dir):
 
 
 def test_record_names_the_dataset_files_it_trained_on(sweep_dir):
-    from nvsbench.bench.results import files_digest
+    from nvsbench.bench.records.results import files_digest
 
     metas = list(_CACHE["dir"].glob("*/nvs_meta.json"))
     assert len(metas) == 1
@@ -137,7 +137,7 @@ def test_record_names_its_cpu_kernels_and_each_dataset_file(sweep_dir):
     and the record says so; the per-file digests let a reproduction check name changed files."""
     import torch
 
-    from nvsbench.bench.results import FILE_DIGEST_CHARS
+    from nvsbench.bench.records.results import FILE_DIGEST_CHARS
 
     meta = json.loads(next(_CACHE["dir"].glob("*/nvs_meta.json")).read_text())
     wide = torch.cpu._is_avx512_supported() and torch.cpu._is_avx2_supported()
@@ -291,7 +291,7 @@ def equal_time_cell(
     cmd = [
         sys.executable,
         "-m",
-        "nvsbench.bench.run",
+        "nvsbench.bench.cell.run",
         *tiny,
         FIELD,
         f"integrator={integrator}",
@@ -322,7 +322,7 @@ def busy_copy(
         c["calibration"] = [[w * slow_down, cpu] for w, cpu in c["calibration"]]
         c["threads"] = threads or c["threads"]
         # the record's costs as that run would have computed them from its own samples
-        from nvsbench.bench import cost
+        from nvsbench.bench.stats import cost
 
         cc = cost.cell_cost(
             [rec["timing"]["train_s"]],
@@ -340,7 +340,7 @@ def busy_copy(
 
 
 def test_equal_wall_time_budget_scales_steps_from_the_reference_cost(tmp_path):
-    from nvsbench.bench import cost
+    from nvsbench.bench.stats import cost
 
     ref_dir = tmp_path / "ref"
     nvs_bench(ref_dir, FIELD, "integrator=quadrature", "threads=1")
@@ -430,7 +430,7 @@ def test_a_failing_single_cell_exits_1_with_one_error_line_and_a_fixed_rerun_suc
 
 
 def test_git_info_records_a_commit_only_for_a_checkout_of_this_folder(tmp_path):
-    from nvsbench.bench.results import git_info
+    from nvsbench.bench.records.results import git_info
 
     subprocess.run(["git", "init", "-q", str(tmp_path)], check=True)
     env = {**os.environ, "GIT_AUTHOR_NAME": "t", "GIT_AUTHOR_EMAIL": "t@t"}

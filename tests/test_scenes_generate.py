@@ -198,7 +198,7 @@ def test_scene_configs_are_plain_and_complete():
 def test_generation_in_two_processes_gives_identical_files(tmp_path):
     """lego_truck generated twice, each in a process of its own (pyrender's draw order once
     depended on memory addresses): every file's sha256 is the same; a failure names the files."""
-    from nvsbench.bench.results import files_digest
+    from nvsbench.bench.records.results import files_digest
 
     small = {"resolution": 32, "n_train": 12, "n_val": 2, "n_test": 4}
     env = dict(os.environ, OMP_NUM_THREADS="1")

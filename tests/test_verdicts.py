@@ -6,8 +6,8 @@ import numpy as np
 from scipy import stats
 from test_report import make_record
 
-from nvsbench.bench import report
-from nvsbench.bench import verdicts as V
+from nvsbench.bench.report import writer as report
+from nvsbench.bench.stats import verdicts as V
 
 # A cell trained 12 s, checkpoints at 1, 3, 9 and 12 s; one stopped early at 4 s.
 CURVE = [

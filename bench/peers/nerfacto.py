@@ -1,7 +1,7 @@
 """nerfstudio's ``nerfacto`` on a Blender-format dataset, timed and scored as nvs-bench scores.
 
 A peer on the same work: the same dataset files, the same CPU, one thread per process, and the
-same scoring rule as nvs-bench (:mod:`nvsbench.bench.metrics`): renders composited on white,
+same scoring rule as nvs-bench (:mod:`nvsbench.bench.stats.metrics`): renders composited on white,
 clamped and quantised to uint8, ground truth (straight-alpha RGBA PNGs) composited on white and
 quantised the same way. PSNR is computed here, so nothing is downloaded at run time: nerfacto
 builds an LPIPS metric at setup, which would fetch AlexNet weights, and it is replaced by a

@@ -6,7 +6,7 @@
 #
 # Equal wall time: every cell trains for about wall_s seconds with its whole schedule. The step
 # count is scaled from the same cell's record at budget `reference` under `calibrate_from`
-# (nvsbench.bench.budget.wall_time_steps), so run that equal-steps sweep first, on the same
+# (nvsbench.bench.cell.budget.wall_time_steps), so run that equal-steps sweep first, on the same
 # machine with the same launcher settings (experiment=equal_cost, then experiment=equal_time).
 name: equal_time
 steps: null

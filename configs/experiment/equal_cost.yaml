@@ -21,6 +21,6 @@ hydra:
       integrator.n_color: 4,8,16,32,64
   callbacks:
     report:
-      _target_: nvsbench.bench.report.ReportCallback
+      _target_: nvsbench.bench.report.writer.ReportCallback
       name: equal_cost
       out_dir: reports

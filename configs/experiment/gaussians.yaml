@@ -24,7 +24,7 @@ hydra:
       integrator: splat,ours_unbiased,quadrature,ours_trapezoid
   callbacks:
     report:
-      _target_: nvsbench.bench.report.ReportCallback
+      _target_: nvsbench.bench.report.writer.ReportCallback
       name: gaussians
       at_times: [30, 60, 120, 300]   # 'PSNR at T s' tables from the anytime curves
       out_dir: reports

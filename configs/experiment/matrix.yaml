@@ -4,7 +4,7 @@
 defaults:
   - override /budget: quick
 
-# Every field: each with the integrators its config's sweep_with names (bench/catalog.py).
+# Every field: each with the integrators its config's sweep_with names (bench/config/catalog.py).
 restrict_pairs: true
 # Each sweep keeps its own records (its report reads exactly these).
 results_dir: results/matrix
@@ -13,12 +13,12 @@ hydra:
   sweeper:
     params:
       scene: lego_truck,lego_brick,lego_glass
-      field: ${every:field}             # all but *_paper, seed-study variants (bench/catalog.py)
+      field: ${every:field}             # all but *_paper, seed-study variants (bench/config/catalog.py)
       integrator: ${every:integrator}   # all but *_paper
       seed: 0,1,2   # three seeds: paired comparisons cover seed-to-seed spread
   callbacks:
     report:
-      _target_: nvsbench.bench.report.ReportCallback
+      _target_: nvsbench.bench.report.writer.ReportCallback
       name: matrix
       at_times: [5, 10, 20]   # 'PSNR at T s' tables from the anytime curves
       out_dir: reports

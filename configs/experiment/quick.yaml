@@ -5,7 +5,7 @@ defaults:
   - override /scene: lego_truck
   - override /budget: quick
 
-# Every field: each with the integrators its config's sweep_with names (bench/catalog.py).
+# Every field: each with the integrators its config's sweep_with names (bench/config/catalog.py).
 restrict_pairs: true
 # Each sweep keeps its own records (its report reads exactly these).
 results_dir: results/quick
@@ -16,13 +16,13 @@ threads: 2
 hydra:
   sweeper:
     params:
-      field: ${every:field}             # all but *_paper, seed-study variants (bench/catalog.py)
+      field: ${every:field}             # all but *_paper, seed-study variants (bench/config/catalog.py)
       integrator: ${every:integrator}   # all but *_paper
   callbacks:
     report:
-      _target_: nvsbench.bench.report.ReportCallback
+      _target_: nvsbench.bench.report.writer.ReportCallback
       name: quick
       at_times: [5, 10, 20]   # 'PSNR at T s' tables from the anytime curves
       out_dir: reports
       extra_sections: [reports/perf.md]   # the nvs-perf section, included when present
-      html: true              # + reports/quick.html (bench/report_html.py)
+      html: true              # + reports/quick.html (bench/report/html.py)

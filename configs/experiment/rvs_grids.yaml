@@ -15,7 +15,7 @@ hydra:
       integrator: quadrature,ours_unbiased,ours_mis
   callbacks:
     report:
-      _target_: nvsbench.bench.report.ReportCallback
+      _target_: nvsbench.bench.report.writer.ReportCallback
       name: rvs_grids
       at_times: [20, 60, 120, 180]   # 'PSNR at T s' tables from the anytime curves
       out_dir: reports

@@ -16,7 +16,7 @@ hydra:
       seed: 0,1,2
   callbacks:
     report:
-      _target_: nvsbench.bench.report.ReportCallback
+      _target_: nvsbench.bench.report.writer.ReportCallback
       name: rvs_nerf
       at_times: [10, 30, 60]   # 'PSNR at T s' tables from the anytime curves
       out_dir: reports

@@ -22,7 +22,7 @@ hydra:
       integrator: quadrature,ours_trapezoid
   callbacks:
     report:
-      _target_: nvsbench.bench.report.ReportCallback
+      _target_: nvsbench.bench.report.writer.ReportCallback
       name: seed_table
       at_times: [10, 30, 60]   # 'PSNR at T s' tables from the anytime curves
       out_dir: reports

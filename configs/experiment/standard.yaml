@@ -6,7 +6,7 @@ defaults:
   - override /scene: lego_truck
   - override /budget: standard
 
-# Every field: each with the integrators its config's sweep_with names (bench/catalog.py).
+# Every field: each with the integrators its config's sweep_with names (bench/config/catalog.py).
 restrict_pairs: true
 # Each sweep keeps its own records (its report reads exactly these).
 results_dir: results/standard
@@ -15,12 +15,12 @@ hydra:
   sweeper:
     params:
       scene: lego_truck,lego_city
-      field: ${every:field}             # all but *_paper, seed-study variants (bench/catalog.py)
+      field: ${every:field}             # all but *_paper, seed-study variants (bench/config/catalog.py)
       integrator: quadrature,splat   # splat: Gaussians (pairs with nothing else)
       seed: 0,1,2   # three seeds: paired comparisons cover seed-to-seed spread
   callbacks:
     report:
-      _target_: nvsbench.bench.report.ReportCallback
+      _target_: nvsbench.bench.report.writer.ReportCallback
       name: standard
       at_times: [10, 30, 60]   # 'PSNR at T s' tables from the anytime curves
       out_dir: reports

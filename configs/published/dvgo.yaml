@@ -1,5 +1,5 @@
 # Published per-scene test metrics of the paper behind configs/field/dvgo.yaml (NeRF-synthetic).
-# Read by nvsbench.bench.published; never edited by code. PSNR in dB, SSIM in [0, 1].
+# Read by nvsbench.bench.stats.published; never edited by code. PSNR in dB, SSIM in [0, 1].
 field: dvgo
 label: DVGO (Sun et al. 2022)
 paper: "Sun, Sun, Chen. Direct Voxel Grid Optimization: Super-fast Convergence for Radiance Fields Reconstruction. CVPR 2022, arXiv 2111.11215"

@@ -1,5 +1,5 @@
 # Published per-scene test metrics of the paper behind configs/field/gaussians.yaml (NeRF-synthetic).
-# Read by nvsbench.bench.published; never edited by code. PSNR in dB (the per-scene table gives no SSIM).
+# Read by nvsbench.bench.stats.published; never edited by code. PSNR in dB (the per-scene table gives no SSIM).
 field: gaussians
 label: 3D Gaussian splatting (Kerbl et al. 2023)
 paper: "Kerbl, Kopanas, Leimkühler, Drettakis. 3D Gaussian Splatting for Real-Time Radiance Field Rendering. SIGGRAPH 2023 (ACM TOG 42(4)), arXiv 2308.04079"

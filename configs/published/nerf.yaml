@@ -1,5 +1,5 @@
 # Published per-scene test metrics of the paper behind configs/field/nerf.yaml (NeRF-synthetic).
-# Read by nvsbench.bench.published; never edited by code. PSNR in dB, SSIM in [0, 1].
+# Read by nvsbench.bench.stats.published; never edited by code. PSNR in dB, SSIM in [0, 1].
 field: nerf
 label: NeRF (Mildenhall et al. 2020)
 paper: "Mildenhall, Srinivasan, Tancik, Barron, Ramamoorthi, Ng. NeRF: Representing Scenes as Neural Radiance Fields for View Synthesis. ECCV 2020, arXiv 2003.08934"

@@ -1,5 +1,5 @@
 # Published per-scene test metrics of the paper behind configs/field/nerf_sh.yaml (NeRF-synthetic).
-# Read by nvsbench.bench.published; never edited by code. PSNR in dB, SSIM in [0, 1].
+# Read by nvsbench.bench.stats.published; never edited by code. PSNR in dB, SSIM in [0, 1].
 field: nerf_sh
 label: NeRF-SH (Yu et al. 2021, PlenOctrees)
 paper: "Yu, Li, Tancik, Li, Ng, Kanazawa. PlenOctrees for Real-time Rendering of Neural Radiance Fields. ICCV 2021, arXiv 2103.14024"

@@ -1,5 +1,5 @@
 # Published per-scene test metrics of the paper behind configs/field/ngp.yaml (NeRF-synthetic).
-# Read by nvsbench.bench.published; never edited by code. PSNR in dB (the paper gives no SSIM).
+# Read by nvsbench.bench.stats.published; never edited by code. PSNR in dB (the paper gives no SSIM).
 field: ngp
 label: Instant-NGP (Müller et al. 2022)
 paper: "Müller, Evans, Schied, Keller. Instant Neural Graphics Primitives with a Multiresolution Hash Encoding. SIGGRAPH 2022 (ACM TOG 41(4)), arXiv 2201.05989"

@@ -1,5 +1,5 @@
 # Published per-scene test metrics of the paper behind configs/field/nsvf.yaml (NeRF-synthetic).
-# Read by nvsbench.bench.published; never edited by code. PSNR in dB, SSIM in [0, 1].
+# Read by nvsbench.bench.stats.published; never edited by code. PSNR in dB, SSIM in [0, 1].
 field: nsvf
 label: NSVF (Liu et al. 2020)
 paper: "Liu, Gu, Lin, Chua, Theobalt. Neural Sparse Voxel Fields. NeurIPS 2020, arXiv 2007.11571"

@@ -1,5 +1,5 @@
 # Published per-scene test metrics of the paper behind configs/field/plenoxels.yaml (NeRF-synthetic).
-# Read by nvsbench.bench.published; never edited by code. PSNR in dB, SSIM in [0, 1].
+# Read by nvsbench.bench.stats.published; never edited by code. PSNR in dB, SSIM in [0, 1].
 field: plenoxels
 label: Plenoxels (Fridovich-Keil et al. 2022)
 paper: "Fridovich-Keil, Yu, Tancik, Chen, Recht, Kanazawa. Plenoxels: Radiance Fields without Neural Networks. CVPR 2022, arXiv 2112.05131"

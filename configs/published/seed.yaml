@@ -1,5 +1,5 @@
 # The seed study's own published numbers (mean test PSNR on its scenes, its protocol): not
-# NeRF-synthetic per scene, so compare orderings only. Read by nvsbench.bench.published for the
+# NeRF-synthetic per scene, so compare orderings only. Read by nvsbench.bench.stats.published for the
 # report's "seed's linear + square study" table.
 study: seed
 label: the seed's linear + square study

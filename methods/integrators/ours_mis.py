@@ -6,7 +6,7 @@ RVS writes C = ∫_0^{y_max} c(O^{-1}(y)) dy and differentiates the integrand po
 the implicit-function gradient of t = O^{-1}(y). Where σ ≡ 0 on a gap (a, b) the quantile
 function jumps from a to b at the level y_a = O(a), and moving that jump changes C by a term
 that no pointwise derivative contains. For a density knot k with hat function φ_k the missing
-part of ∂C/∂σ_k is (``bench.oned.gap_correction`` evaluates it on the 1D profiles)
+part of ∂C/∂σ_k is (``bench.oned.study.gap_correction`` evaluates it on the 1D profiles)
 
     ΔJ_k = Σ_gaps [ T(a) ∫_a^b (c(t) - c(b)) φ_k(t) dt + (c(a) - c(b)) T(a) ∂Λ(a)/∂σ_k ],
 

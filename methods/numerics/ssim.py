@@ -4,7 +4,7 @@ The structural similarity of Wang et al. (2004) with an 11 × 11 Gaussian window
 ``C1 = (0.01)²``, ``C2 = (0.03)²``, per channel; the windowed statistics come from a depthwise
 convolution with zero padding, so the map has the image's size (what 3D Gaussian splatting's
 loss averages). Its interior (windows wholly inside the image) equals the evaluation's
-reference SSIM (``bench.metrics.ssim_reference``).
+reference SSIM (``bench.stats.metrics.ssim_reference``).
 """
 
 from __future__ import annotations

@@ -1,0 +1,575 @@
+"""Did a rerun reproduce a reference? Compact reference records, and the check against them.
+
+The reference records a committed report travels with are written and read by
+:mod:`nvsbench.bench.records.reference` (``nvs-report export``, :func:`export_main`).
+
+``nvs-report compare REFERENCE RESULTS`` (:func:`compare_main`) matches the cells of two sides
+(each a reference file or a results folder) by configuration, the identity config less the keys
+that name the machine (:data:`MACHINE_KEYS`), so a cell at another device, thread count or CPU
+kernel width is the same cell. Per cell it prints ΔPSNR / ΔSSIM and whether the difference is
+inside what the reference shows as noise: twice the seed-to-seed standard deviation of that
+configuration where the reference ran several seeds, else the stated tolerance
+(:data:`TOLERANCE_PSNR_DB`, :data:`TOLERANCE_SSIM`). Then it recomputes every paired comparison
+of the reference (the report's, :func:`nvsbench.bench.stats.verdicts.method_pairs`) on both sides
+and says whether each verdict holds. Exit 0 when every verdict holds, 1 when one changed, 2 on
+unusable input (no such file, not records, nothing in common).
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from nvsbench.bench.records.reference import (  # noqa: F401  (re-exported for callers)
+    REFERENCE_FORMAT,
+    Side,
+    Unusable,
+    load_side,
+    reference_path,
+    write_reference,
+)
+from nvsbench.bench.records.results import (
+    STATUS_OK,
+    config_hash,
+    find_records,
+)
+from nvsbench.bench.stats import verdicts as V
+
+# Identity-config keys that name the machine, not the measurement: cells match without them.
+MACHINE_KEYS = ("device",)
+# A configuration's noise where the reference ran one seed of it. The quick budget turns a
+# rounding-level change (another CPU kernel width, a regenerated dataset whose edge pixels moved)
+# into up to 0.41 dB (mean 0.04-0.07) on one seed (docs/design.md §12): a difference inside this
+# is such a change, not a broken install.
+TOLERANCE_PSNR_DB = 0.5
+TOLERANCE_SSIM = 0.01
+# With several seeds: inside noise when |Δ| <= SEED_SPREAD_K x the seeds' standard deviation.
+SEED_SPREAD_K = 2.0
+# Differing dataset files named per scene (the rest counted).
+MAX_FILES_NAMED = 8
+PROVENANCE_KEYS = (
+    ("machine", "device"),
+    ("machine", "cpu_capability"),
+    ("machine", "cpu_kernels"),
+    ("machine", "torch_threads"),
+    ("versions", "torch"),
+    ("versions", "numpy"),
+    ("git", "commit"),
+)
+# Per cell, what of how it ran differs between the sides (the numbers move with each).
+RUN_KEYS = {
+    "threads": ("machine", "torch_threads"),
+    "kernels": ("machine", "cpu_capability"),
+    "data": ("dataset", "files_sha256"),
+}
+EXACT, INSIDE, OUTSIDE = "exact", "inside noise", "OUTSIDE noise"
+HOLDS, CHANGED, REVERSED = "holds", "CHANGED", "REVERSED"
+
+
+# --- Matching cells ---
+
+
+def match_key(rec: dict) -> str:
+    """A cell's configuration, whatever machine ran it: the identity config's hash without
+    :data:`MACHINE_KEYS`."""
+    conf = {k: v for k, v in rec["config"].items() if k not in MACHINE_KEYS}
+    return config_hash(conf)
+
+
+def configuration_key(rec: dict) -> str:
+    """The configuration a cell is one seed of."""
+    conf = {k: v for k, v in rec["config"].items() if k not in (*MACHINE_KEYS, "seed")}
+    return config_hash(conf)
+
+
+def by_key(records: list[dict]) -> tuple[dict[str, dict], list[str]]:
+    """``{match_key: record}`` and the cells seen twice (the first is kept)."""
+    out, dupes = {}, []
+    for r in records:
+        k = match_key(r)
+        if k in out:
+            dupes.append(r["cell"])
+            continue
+        out[k] = r
+    return out, dupes
+
+
+def label(rec: dict) -> str:
+    return f"{rec.get('scene')}/{rec['cell']}"
+
+
+# --- Per cell ---
+
+
+@dataclass
+class CellDiff:
+    scene: str
+    field: str
+    integrator: str
+    budget: str
+    seed: int
+    ref_psnr: float
+    psnr: float
+    d_psnr: float
+    d_ssim: float
+    noise_psnr: float
+    noise_ssim: float
+    noise_from: str  # "2σ of N seeds" or "tolerance"
+    status: str  # EXACT | INSIDE | OUTSIDE
+    ran_at: str  # the run keys that differ from the reference's, "" when none
+
+
+def _metric(rec: dict, name: str) -> float:
+    v = (rec.get("metrics") or {}).get(name)
+    return float("nan") if v is None else float(v)
+
+
+def noise_of(ref_records: list[dict]) -> dict[str, tuple[float, float, str]]:
+    """Per configuration key: (PSNR noise, SSIM noise, where it comes from) from the reference."""
+    groups: dict[str, list[dict]] = {}
+    for r in ref_records:
+        if r["status"] == STATUS_OK:
+            groups.setdefault(configuration_key(r), []).append(r)
+    out = {}
+    for k, g in groups.items():
+        if len(g) >= 2:
+            p = np.std([_metric(r, "psnr") for r in g], ddof=1)
+            s = np.std([_metric(r, "ssim") for r in g], ddof=1)
+            out[k] = (SEED_SPREAD_K * p, SEED_SPREAD_K * s, f"{SEED_SPREAD_K:g}σ of {len(g)} seeds")
+        else:
+            out[k] = (TOLERANCE_PSNR_DB, TOLERANCE_SSIM, "tolerance")
+    return out
+
+
+def cell_diffs(ref: dict[str, dict], new: dict[str, dict], tol=None) -> list[CellDiff]:
+    """The cells ok on both sides, in (scene, field, integrator, budget, seed) order."""
+    noise = noise_of(list(ref.values()))
+    rows = []
+    for k, r in ref.items():
+        n = new.get(k)
+        if n is None or r["status"] != STATUS_OK or n["status"] != STATUS_OK:
+            continue
+        d_psnr = _metric(n, "psnr") - _metric(r, "psnr")
+        d_ssim = _metric(n, "ssim") - _metric(r, "ssim")
+        np_, ns, src = noise[configuration_key(r)]
+        if tol is not None and src == "tolerance":
+            np_, ns = tol
+        if d_psnr == 0 and d_ssim == 0:
+            status = EXACT
+        elif abs(d_psnr) <= np_ and abs(d_ssim) <= ns:
+            status = INSIDE
+        else:
+            status = OUTSIDE
+        ran_at = ", ".join(
+            f"{name} {str(a)[:12]}→{str(b)[:12]}"
+            for name, (section, key) in RUN_KEYS.items()
+            if (a := (r.get(section) or {}).get(key)) != (b := (n.get(section) or {}).get(key))
+        )
+        rows.append(
+            CellDiff(
+                str(r.get("scene")),
+                str(r.get("field")),
+                str(r.get("integrator")),
+                str(r.get("budget")),
+                int(r["seed"]),
+                _metric(r, "psnr"),
+                _metric(n, "psnr"),
+                d_psnr,
+                d_ssim,
+                float(np_),
+                float(ns),
+                src,
+                status,
+                ran_at,
+            )
+        )
+    rows.sort(key=lambda c: (c.scene, c.field, c.integrator, c.budget, c.seed))
+    return rows
+
+
+# --- Verdicts ---
+
+
+def _frame(records: list[dict]) -> pd.DataFrame:
+    """One row per ok record: what the report's paired comparisons group and pair on."""
+    rows = []
+    for r in records:
+        if r["status"] != STATUS_OK:
+            continue
+        pv = (r.get("metrics") or {}).get("per_view") or []
+        rows.append(
+            {
+                "scene": r.get("scene"),
+                "budget": r.get("budget"),
+                "field": r.get("field"),
+                "integrator": r.get("integrator"),
+                "n_color": ((r.get("config") or {}).get("integrator") or {}).get("n_color"),
+                "seed": r["seed"],
+                "key": match_key(r),
+                "per_view": {(r["seed"], i): v["psnr"] for i, v in enumerate(pv) if "psnr" in v},
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def _pooled(g: pd.DataFrame) -> dict:
+    out: dict = {}
+    for pv in g.per_view:
+        out.update(pv)
+    return out
+
+
+@dataclass
+class VerdictCheck:
+    context: str  # scene, budget (and n_color when swept)
+    same: str  # "field" or "integrator"
+    value: str
+    a: str
+    b: str
+    ref: V.Comparison
+    new: V.Comparison | None  # None: a side of the pair is not in the rerun
+    outcome: str  # HOLDS | CHANGED | REVERSED | "not in rerun"
+
+
+def _outcome(ref: str, new: str) -> str:
+    if ref == new:
+        return HOLDS
+    if {ref, new} == {V.BETTER, V.WORSE}:
+        return REVERSED
+    return CHANGED
+
+
+def verdict_checks(ref_records: list[dict], new_by_key: dict[str, dict]) -> list[VerdictCheck]:
+    """Every paired comparison of the reference (as its report makes them: per scene and budget,
+    within each colour budget when one was swept), and the same pair's on the rerun's matching
+    cells, over the (seed, view) pairs the rerun has."""
+    ref = _frame(ref_records)
+    if ref.empty:
+        return []
+    new = _frame(list(new_by_key.values()))
+    new_pv = dict(zip(new.key, new.per_view, strict=True)) if not new.empty else {}
+    out = []
+    for (scene, budget), sg in ref.groupby(["scene", "budget"], sort=True):
+        swept = int(sg.groupby(["field", "integrator"]).n_color.nunique(dropna=True).max()) > 1
+        parts = sg.groupby("n_color") if swept else [(None, sg)]
+        for n_color, g in parts:
+            ctx = f"{scene} {budget}" + (f" n_color={int(n_color)}" if swept else "")
+            for same, value, a_name, b_name, grp in V.method_pairs(g):
+                other = "integrator" if same == "field" else "field"
+                ga, gb = grp[grp[other] == a_name], grp[grp[other] == b_name]
+                ra, rb = V.paired_samples(_pooled(ga), _pooled(gb))
+                if not len(ra):
+                    continue
+                c_ref = V.compare(ra, rb)
+                na = {}
+                nb = {}
+                for k in ga.key:
+                    na.update(new_pv.get(k, {}))
+                for k in gb.key:
+                    nb.update(new_pv.get(k, {}))
+                xa, xb = V.paired_samples(na, nb)
+                if not len(xa):
+                    out.append(
+                        VerdictCheck(ctx, same, value, a_name, b_name, c_ref, None, "not in rerun")
+                    )
+                    continue
+                c_new = V.compare(xa, xb)
+                outcome = _outcome(c_ref.verdict, c_new.verdict)
+                out.append(VerdictCheck(ctx, same, value, a_name, b_name, c_ref, c_new, outcome))
+    return out
+
+
+# --- Datasets and provenance ---
+
+
+def _digests(records: list[dict]) -> dict[str, set[str]]:
+    out: dict[str, set[str]] = {}
+    for r in records:
+        d = (r.get("dataset") or {}).get("files_sha256")
+        if d:
+            out.setdefault(str(r.get("scene")), set()).add(d)
+    return out
+
+
+def dataset_lines(ref: Side, new: Side) -> list[str]:
+    """Per scene: the same dataset files on both sides, or which files differ (where both sides
+    carry per-file digests), or only that the digests differ."""
+    lines = []
+    rd, nd = _digests(ref.records), _digests(new.records)
+    for scene in sorted(set(rd) & set(nd)):
+        if rd[scene] == nd[scene]:
+            lines.append(f"- {scene}: same files ({', '.join(d[:12] for d in sorted(rd[scene]))})")
+            continue
+        head = (
+            f"- {scene}: files differ (reference {', '.join(d[:12] for d in sorted(rd[scene]))}, "
+            f"rerun {', '.join(d[:12] for d in sorted(nd[scene]))})"
+        )
+        a = next((ref.datasets[d] for d in sorted(rd[scene]) if d in ref.datasets), None)
+        b = next((new.datasets[d] for d in sorted(nd[scene]) if d in new.datasets), None)
+        if a is None or b is None:
+            lines.append(head + "; per-file digests missing on one side: which files, unknown")
+            continue
+        diff = sorted(f for f in set(a) | set(b) if a.get(f) != b.get(f))
+        named = ", ".join(diff[:MAX_FILES_NAMED])
+        more = f" and {len(diff) - MAX_FILES_NAMED} more" if len(diff) > MAX_FILES_NAMED else ""
+        lines.append(head + f": {len(diff)} of {len(set(a) | set(b))} files: {named}{more}")
+    return lines
+
+
+def _values(records: list[dict], section: str, key: str) -> list[str]:
+    return sorted({str((r.get(section) or {}).get(key)) for r in records})
+
+
+def provenance_lines(ref: Side, new: Side) -> list[str]:
+    """The machine and version keys whose values differ between the sides."""
+    lines = []
+    for section, key in PROVENANCE_KEYS:
+        a, b = _values(ref.records, section, key), _values(new.records, section, key)
+        if a != b:
+            short = (lambda v: v[:12]) if key == "commit" else (lambda v: v)
+            lines.append(
+                f"- {section}.{key}: reference {', '.join(map(short, a))}; "
+                f"rerun {', '.join(map(short, b))}"
+            )
+    return lines
+
+
+# --- The check ---
+
+
+@dataclass
+class Check:
+    cells: list[CellDiff]
+    verdicts: list[VerdictCheck]
+    only_ref: list[str]
+    only_new: list[str]
+    failed: list[str]  # matched cells failed on a side
+    lines: list[str]
+
+    @property
+    def exit_status(self) -> int:
+        return 1 if any(v.outcome in (CHANGED, REVERSED) for v in self.verdicts) else 0
+
+
+def _f(x: float, fmt: str) -> str:
+    return "–" if x != x else format(x, fmt)
+
+
+def check(ref: Side, new: Side, tol: tuple[float, float] | None = None) -> Check:
+    """Compare ``new`` against ``ref``; :class:`Unusable` when no cell is on both sides."""
+    rk, ref_dupes = by_key(ref.records)
+    nk, new_dupes = by_key(new.records)
+    common = sorted(set(rk) & set(nk), key=lambda k: label(rk[k]))
+    if not common:
+        raise Unusable(
+            f"no cell of {new.label} has a configuration of {ref.label} "
+            f"({len(rk)} and {len(nk)} cells): not reruns of the same sweep"
+        )
+    only_ref = sorted(label(rk[k]) for k in set(rk) - set(nk))
+    only_new = sorted(label(nk[k]) for k in set(nk) - set(rk))
+    failed = [
+        f"{label(rk[k])}: reference {rk[k]['status']}, rerun {nk[k]['status']}"
+        for k in common
+        if STATUS_OK != rk[k]["status"] or nk[k]["status"] != STATUS_OK
+    ]
+    cells = cell_diffs(rk, nk, tol)
+    verdicts = verdict_checks(list(rk.values()), {k: nk[k] for k in common})
+
+    lines = [f"# Reproduction check: {new.label} against {ref.label}", ""]
+    prov = provenance_lines(ref, new)
+    if prov:
+        lines += ["## What differs between the runs", "", *prov, ""]
+    ds = dataset_lines(ref, new)
+    if ds:
+        lines += ["## Datasets", "", *ds, ""]
+    n = {s: sum(c.status == s for c in cells) for s in (EXACT, INSIDE, OUTSIDE)}
+    lines += [
+        f"## Cells ({len(cells)} on both sides: {n[EXACT]} exact, {n[INSIDE]} inside noise, "
+        f"{n[OUTSIDE]} outside)",
+        "",
+        "Noise: twice the reference's seed-to-seed std of the configuration where it ran "
+        "several seeds, else the tolerance "
+        f"(±{(tol or (TOLERANCE_PSNR_DB, TOLERANCE_SSIM))[0]:g} dB PSNR, "
+        f"±{(tol or (TOLERANCE_PSNR_DB, TOLERANCE_SSIM))[1]:g} SSIM).",
+        "",
+    ]
+    if cells:
+        t = pd.DataFrame(
+            [
+                {
+                    "scene": c.scene,
+                    "field": c.field,
+                    "integrator": c.integrator,
+                    "budget": c.budget,
+                    "seed": c.seed,
+                    "ref PSNR": _f(c.ref_psnr, ".2f"),
+                    "PSNR": _f(c.psnr, ".2f"),
+                    "ΔPSNR": _f(c.d_psnr, "+.3f"),
+                    "ΔSSIM": _f(c.d_ssim, "+.4f"),
+                    "noise": f"±{c.noise_psnr:.3f} ({c.noise_from})",
+                    "difference": c.status,
+                    "ran at": c.ran_at,
+                }
+                for c in cells
+            ]
+        )
+        lines += [t.to_markdown(index=False, disable_numparse=True), ""]
+        d = np.abs([c.d_psnr for c in cells if c.d_psnr == c.d_psnr])
+        if len(d):
+            lines += [f"|ΔPSNR|: mean {d.mean():.3f} dB, max {d.max():.3f} dB.", ""]
+    if failed:
+        lines += ["Failed on a side:", "", *[f"- {x}" for x in failed], ""]
+    for title, names in (
+        ("Invalid records in the reference (ignored)", ref.problems),
+        ("Invalid records in the rerun (ignored)", new.problems),
+        ("Only in the reference (not rerun)", only_ref),
+        ("Only in the rerun (not in the reference)", only_new),
+        ("Seen twice (the first kept)", sorted(set(ref_dupes + new_dupes))),
+    ):
+        if names:
+            lines += [f"{title}: {len(names)}", "", *[f"- {x}" for x in names], ""]
+    vn = {s: sum(v.outcome == s for v in verdicts) for s in (HOLDS, CHANGED, REVERSED)}
+    missing = sum(v.outcome == "not in rerun" for v in verdicts)
+    lines += [
+        f"## Verdicts of the reference's paired comparisons ({len(verdicts)}: {vn[HOLDS]} hold, "
+        f"{vn[CHANGED]} changed, {vn[REVERSED]} reversed, {missing} not in the rerun)",
+        "",
+    ]
+    if verdicts:
+        t = pd.DataFrame(
+            [
+                {
+                    "where": v.context,
+                    v.same: v.value,
+                    "A": v.a,
+                    "B": v.b,
+                    "reference ΔPSNR [95% CI]": f"{v.ref.mean:+.2f} [{v.ref.low:+.2f}, "
+                    f"{v.ref.high:+.2f}]",
+                    "reference: A is": v.ref.verdict,
+                    "rerun ΔPSNR [95% CI]": "–"
+                    if v.new is None
+                    else f"{v.new.mean:+.2f} [{v.new.low:+.2f}, {v.new.high:+.2f}]",
+                    "rerun: A is": "–" if v.new is None else v.new.verdict,
+                    "verdict": v.outcome,
+                }
+                for v in verdicts
+            ]
+        )
+        cols = ["where", "field", "integrator"] + [c for c in t.columns if c not in V.KEYS][1:]
+        t = t.reindex(columns=cols).astype(object).fillna("")
+        lines += [t.to_markdown(index=False, disable_numparse=True), ""]
+    return Check(cells, verdicts, only_ref, only_new, failed, lines)
+
+
+def summary(c: Check) -> str:
+    n = {s: sum(x.status == s for x in c.cells) for s in (EXACT, INSIDE, OUTSIDE)}
+    bad = [v for v in c.verdicts if v.outcome in (CHANGED, REVERSED)]
+    head = (
+        f"[nvs-report compare] {len(c.cells)} cells: {n[EXACT]} exact, {n[INSIDE]} inside noise, "
+        f"{n[OUTSIDE]} outside; only in reference {len(c.only_ref)}, only in rerun "
+        f"{len(c.only_new)}; {len(c.verdicts)} verdicts, "
+        + (
+            f"{len(bad)} do not hold: "
+            + "; ".join(
+                f"{v.context} {v.value}: {v.a} vs {v.b} {v.ref.verdict} -> "
+                f"{v.new.verdict if v.new else '?'}"
+                for v in bad
+            )
+            if bad
+            else "all hold"
+        )
+    )
+    return head
+
+
+# --- Console: nvs-report compare / nvs-report export ---
+
+
+def compare_main(argv: Sequence[str]) -> int:
+    """``nvs-report compare REFERENCE RESULTS [-o FILE] [--tolerance DB]``: 0 (every verdict
+    holds), 1 (a verdict changed), 2 (unusable input)."""
+    from nvsbench.bench.config import schema as S
+    from nvsbench.bench.config.entry import ArgParser, fail, refuse
+
+    ap = ArgParser(
+        prog="nvs-report compare",
+        description="Did RESULTS reproduce REFERENCE? Per-cell differences against the "
+        "reference's noise, and whether each of its paired-comparison verdicts holds.",
+    )
+    ap.add_argument("reference", type=Path, help="a .records.json.gz beside a report, or results")
+    ap.add_argument("results", type=Path, help="a results folder (or another reference file)")
+    ap.add_argument("-o", "--out", type=Path, default=None, help="also write the check here (.md)")
+    ap.add_argument(
+        "--tolerance",
+        default=None,
+        help=f"PSNR dB[,SSIM] noise of one-seed cells (default {TOLERANCE_PSNR_DB:g},"
+        f"{TOLERANCE_SSIM:g})",
+    )
+    a = ap.parse_args(list(argv))
+    try:
+        tol = None
+        if a.tolerance is not None:
+            try:
+                parts = [float(x) for x in a.tolerance.split(",")]
+            except ValueError:
+                parts = []
+            if not (1 <= len(parts) <= 2 and all(p >= 0 for p in parts)):
+                raise S.ConfigError("--tolerance", a.tolerance, "give DB or DB,SSIM, e.g. 0.5,0.01")
+            tol = (parts[0], parts[1] if len(parts) == 2 else TOLERANCE_SSIM)
+        if a.out is not None:
+            S.writable_file("--out", a.out)
+    except S.ConfigError as e:
+        return refuse("nvs-report compare", e)
+    try:
+        ref, new = load_side(a.reference), load_side(a.results)
+        c = check(ref, new, tol)
+    except Unusable as e:
+        fail("nvs-report compare", f"error: {e}")
+    text = "\n".join(c.lines)
+    print(text)
+    if a.out is not None:
+        a.out.write_text(text)
+    out = sys.stderr if c.exit_status else sys.stdout
+    print(summary(c), file=out, flush=True)
+    return c.exit_status
+
+
+def export_main(argv: Sequence[str]) -> int:
+    """``nvs-report export RESULTS OUT``: the reference records of a results folder."""
+    from nvsbench.bench.config import schema as S
+    from nvsbench.bench.config.entry import ArgParser, fail, refuse
+
+    ap = ArgParser(
+        prog="nvs-report export",
+        description="Write the compact reference records of RESULTS (reports/NAME.records.json.gz)",
+    )
+    ap.add_argument("results", type=Path, help="folder with result records (searched recursively)")
+    ap.add_argument("out", type=Path, help="e.g. reports/quick.records.json.gz (.json: no gzip)")
+    a = ap.parse_args(list(argv))
+    try:
+        if not a.results.is_dir():
+            raise S.ConfigError("RESULTS", a.results, "not a folder of results")
+        if not (a.out.name.endswith(".json.gz") or a.out.suffix == ".json"):
+            raise S.ConfigError("OUT", a.out, "name it NAME.records.json.gz (or .json)")
+        S.writable_file("OUT", a.out)
+    except S.ConfigError as e:
+        return refuse("nvs-report export", e)
+    records, problems = find_records(a.results)
+    if not records:
+        fail("nvs-report export", f"error: {a.results}: no valid result record in it")
+    name = a.out.name.removesuffix(".json").removesuffix(".json.gz").removesuffix(".records")
+    write_reference(records, a.out, report=f"{name}.md")
+    size = a.out.stat().st_size
+    print(
+        f"[nvs-report export] {len(records)} records ({len(problems)} invalid skipped) -> "
+        f"{a.out} ({size / 1024:.0f} KiB)"
+    )
+    return 0
+
+
+SUBCOMMANDS = {"compare": compare_main, "export": export_main}

@@ -1,0 +1,358 @@
+"""The report's markdown tables: per-scene cells, seed means, the n_color sweep, the field ×
+integrator pivot, PSNR at training times, late gains, paired comparisons, the seed study's
+claims and the papers' numbers. Each takes the records' frame and returns markdown (or None
+when it has nothing to show).
+"""
+
+from __future__ import annotations
+
+import pandas as pd
+
+from nvsbench.bench.records.results import STATUS_OK
+from nvsbench.bench.report.frame import budget_swept, config_keys, pooled_per_view
+from nvsbench.bench.stats import published
+from nvsbench.bench.stats import verdicts as V
+
+# Published numbers, for context only: their scenes, resolutions and budgets differ from ours.
+# They live beside the fields' configs, in configs/published/ (bench/stats/published.py reads them):
+# the seed study's own numbers, and each paper's mean on NeRF-synthetic (800x800, 8 scenes).
+SEED_PUBLISHED = published.seed_published()
+PAPERS_PUBLISHED = published.papers_published()
+
+
+def md(df: pd.DataFrame, floatfmt=".2f") -> str:
+    return df.to_markdown(index=False, floatfmt=floatfmt)
+
+
+def scene_table(df: pd.DataFrame) -> str:
+    """Every cell of one scene: metrics, times, evaluations, status (LPIPS where any record
+    has it)."""
+    cols = [
+        "field",
+        "integrator",
+        "psnr",
+        "ssim",
+        "train_s",
+        "render_ms",
+        "color_evals",
+        "density_evals",
+        "steps",
+        "status",
+    ]
+    fmt = ("", "", ".2f", ".4f", ".1f", ".1f", ".1f", ".1f", ".0f", "")
+    if has_lpips(df):
+        cols.insert(4, "lpips")
+        fmt = fmt[:4] + (".4f",) + fmt[4:]
+    order = ["field", "integrator"]
+    if budget_swept(df):
+        cols.insert(2, "n_color")
+        fmt = fmt[:2] + (".0f",) + fmt[2:]
+        order.append("n_color")
+    if df.seed.nunique() > 1:
+        cols.insert(len(order), "seed")
+        fmt = fmt[: len(order)] + (".0f",) + fmt[len(order) :]
+        order.append("seed")
+    t = df.sort_values(order)[cols].rename(
+        columns={
+            "psnr": "PSNR",
+            "ssim": "SSIM",
+            "lpips": "LPIPS",
+            "train_s": "train s",
+            "render_ms": "render ms/img",
+            "color_evals": "colour evals/ray",
+            "density_evals": "density evals/ray",
+        }
+    )
+    return t.to_markdown(index=False, floatfmt=fmt)
+
+
+def has_lpips(df: pd.DataFrame) -> bool:
+    """Whether any record of ``df`` carries LPIPS (its weights were on disk when it ran)."""
+    return "lpips" in df and bool(df.lpips.notna().any())
+
+
+def seed_mean_table(ok: pd.DataFrame) -> str | None:
+    """Mean ± sample standard deviation over seeds of each configuration that ran several."""
+    keys = ["field", "integrator"] + (["n_color"] if budget_swept(ok) else [])
+    g = ok.groupby(keys, dropna=False)
+    if int(g.seed.nunique().max()) < 2:
+        return None
+    t = g.agg(
+        seeds=("seed", "nunique"),
+        psnr=("psnr", "mean"),
+        psnr_std=("psnr", "std"),
+        ssim=("ssim", "mean"),
+        train_s=("train_s", "mean"),
+        train_s_std=("train_s", "std"),
+    ).reset_index()
+    t = t.rename(
+        columns={
+            "psnr": "PSNR mean",
+            "psnr_std": "PSNR std",
+            "ssim": "SSIM mean",
+            "train_s": "train s mean",
+            "train_s_std": "train s std",
+        }
+    )
+    fmt = ("",) * len(keys) + (".0f", ".2f", ".2f", ".4f", ".1f", ".1f")
+    return t.to_markdown(index=False, floatfmt=fmt)
+
+
+def n_color_table(ok: pd.DataFrame, value: str = "psnr", floatfmt: str = ".2f") -> str:
+    """``value`` of each field × integrator (rows) at each colour budget n_color (columns)."""
+    p = ok.pivot_table(
+        index=["field", "integrator"], columns="n_color", values=value, aggfunc="mean"
+    )
+    p.columns = [f"n_color={int(c)}" for c in p.columns]
+    return p.reset_index().to_markdown(index=False, floatfmt=floatfmt)
+
+
+def within_noise_of_best(ok: pd.DataFrame) -> set[tuple[str, str]]:
+    """(field, integrator) pairs whose PSNR is within noise of their row's best integrator:
+    the paired 95 % CI of the difference to the best contains 0."""
+    marks = set()
+    for f, g in ok.groupby("field"):
+        means = g.groupby("integrator").psnr.mean()
+        if len(means) < 2:
+            continue
+        best = means.idxmax()
+        best_pv = pooled_per_view(g[g.integrator == best])
+        for integ in means.index.drop(best):
+            a, b = V.paired_samples(best_pv, pooled_per_view(g[g.integrator == integ]))
+            if len(a) and V.compare(a, b).verdict == V.NO_DIFFERENCE:
+                marks.update({(f, best), (f, integ)})
+    return marks
+
+
+def heat_frame(ok: pd.DataFrame) -> pd.DataFrame:
+    """The field × integrator heat map's cells: ``field, integrator, psnr`` (mean over seeds),
+    ``delta`` (PSNR minus the field's best integrator's, ≤ 0), ``best`` and ``tie`` (the paired
+    95 % CI of the difference to the field's best contains 0, so the two are not separated),
+    ``seeds``."""
+    rows = []
+    for f, g in ok.groupby("field"):
+        means = g.groupby("integrator").psnr.mean().dropna()
+        if means.empty:
+            continue
+        best = means.idxmax()
+        best_pv = pooled_per_view(g[g.integrator == best])
+        for integ, m in means.items():
+            tie = False
+            if integ != best:
+                a, b = V.paired_samples(best_pv, pooled_per_view(g[g.integrator == integ]))
+                tie = bool(len(a)) and V.compare(a, b).verdict == V.NO_DIFFERENCE
+            rows.append(
+                {
+                    "field": f,
+                    "integrator": integ,
+                    "psnr": float(m),
+                    "delta": float(m - means[best]),
+                    "best": integ == best,
+                    "tie": tie,
+                    "seeds": int(g[g.integrator == integ].seed.nunique()),
+                }
+            )
+    return pd.DataFrame(
+        rows, columns=["field", "integrator", "psnr", "delta", "best", "tie", "seeds"]
+    )
+
+
+def heat_table(heat: pd.DataFrame) -> str:
+    """:func:`heat_frame` as markdown: a row per field, a column per integrator, each entry
+    ``PSNR (Δ to the row's best)``; the best in bold, ``≈`` where the CI cannot separate the
+    entry from the best."""
+    integs = sorted(heat.integrator.unique())
+    rows = []
+    for f, g in heat.groupby("field"):
+        row = {"field": f}
+        for r in g.itertuples():
+            row[r.integrator] = (
+                f"**{r.psnr:.2f}**" if r.best else f"{r.psnr:.2f} ({r.delta:+.2f})"
+            ) + (" ≈" if r.tie else "")
+        rows.append(row)
+    t = pd.DataFrame(rows).reindex(columns=["field", *integs]).fillna("")
+    return t.to_markdown(index=False, colalign=["left"] + ["right"] * len(integs))
+
+
+def pivot_table(df: pd.DataFrame, value: str) -> str:
+    """``value`` per field (rows) × integrator (columns): the mean, ``mean ± std`` when a
+    configuration ran several seeds; PSNR entries within noise of their row's best get ≈."""
+    marks = within_noise_of_best(df) if value == "psnr" else set()
+    cells = {}
+    for (f, integ), g in df.groupby(["field", "integrator"]):
+        text = V.mean_pm_std(g[value].dropna())
+        cells[(f, integ)] = text + (" ≈" if (f, integ) in marks else "")
+    fields, integs = sorted(df.field.unique()), sorted(df.integrator.unique())
+    rows = [{"field": f, **{i: cells.get((f, i), "") for i in integs}} for f in fields]
+    return pd.DataFrame(rows).to_markdown(index=False, colalign=["left"] + ["right"] * len(integs))
+
+
+def late_gain_table(ok: pd.DataFrame) -> str | None:
+    """Per configuration: its steps and the PSNR its curve gained over the second half of
+    them (mean ± std over seeds): near 0, the budget let it converge; large, it was still
+    improving when the budget ended."""
+    rows, keys = [], config_keys(ok)
+    for key, g in ok.groupby(keys, dropna=False):
+        gains = [V.late_gain(c) for c in g.curve]
+        if any(v is None for v, _ in gains):
+            continue
+        row = key_row(keys, key)
+        row["steps"] = max(int(c[-1]["step"]) for c in g.curve)
+        row["PSNR gain over the second half (dB)"] = V.mean_pm_std([v for v, _ in gains])
+        rows.append(row)
+    if not rows:
+        return None
+    return pd.DataFrame(rows).to_markdown(index=False, disable_numparse=True)
+
+
+def at_time_table(ok: pd.DataFrame, times: list[float]) -> str:
+    """PSNR at each training time ``T`` read from each configuration's curves (mean ± std over
+    seeds); a configuration that never trained ``T`` s says so."""
+    rows, keys = [], config_keys(ok)
+    for key, g in ok.groupby(keys, dropna=False):
+        row = key_row(keys, key)
+        for t in times:
+            row[f"PSNR at {t:g} s"] = V.at_time_cell(list(g.curve), t)
+        rows.append(row)
+    return pd.DataFrame(rows).to_markdown(index=False)
+
+
+def comparison_columns(c) -> dict:
+    """A :class:`~nvsbench.bench.stats.verdicts.Comparison` as table columns: pairs, ΔPSNR,
+    95 % CI."""
+    return {
+        "views × seeds": c.n,
+        "ΔPSNR (A − B)": f"{c.mean:+.2f}",
+        "95% CI": f"[{c.low:+.2f}, {c.high:+.2f}]",
+    }
+
+
+def key_row(keys: list[str], key) -> dict:
+    """A groupby key (a scalar for one column) as ``{column: value}``."""
+    return dict(zip(keys, key if isinstance(key, tuple) else (key,), strict=True))
+
+
+def paired_comparisons(ok: pd.DataFrame) -> str | None:
+    """Every pair of integrators on one field and every pair of fields on one integrator:
+    mean ΔPSNR over views × seeds, its paired bootstrap 95 % CI and the verdict."""
+    rows = []
+    for same, value, a_name, b_name, g in V.method_pairs(ok):
+        other = "integrator" if same == "field" else "field"
+        a, b = V.paired_samples(
+            pooled_per_view(g[g[other] == a_name]),
+            pooled_per_view(g[g[other] == b_name]),
+        )
+        if not len(a):
+            continue
+        c = V.compare(a, b)
+        rows.append(
+            {
+                same: value,
+                "A": a_name,
+                "B": b_name,
+                **comparison_columns(c),
+                "A is": c.verdict,
+            }
+        )
+    return V.pairs_table(rows)
+
+
+def paired_comparisons_by_budget(ok: pd.DataFrame) -> str | None:
+    """:func:`paired_comparisons`, within each colour budget when n_color was swept."""
+    if not budget_swept(ok):
+        return paired_comparisons(ok)
+    parts = []
+    for n, g in ok.groupby("n_color"):
+        t = paired_comparisons(g)
+        if t:
+            parts += [f"n_color={int(n)}:", "", t, ""]
+    return "\n".join(parts) or None
+
+
+def one_seed_note(ok: pd.DataFrame) -> str | None:
+    """The caveat of a report whose every configuration ran one seed."""
+    if ok.empty or int(ok.groupby(config_keys(ok), dropna=False).seed.nunique().max()) > 1:
+        return None
+    return (
+        "Every configuration here ran one seed: its rankings rest on that seed (seed-to-seed "
+        "spread is not measured; the paired comparisons below cover views only)."
+    )
+
+
+def seed_table(df: pd.DataFrame) -> str | None:
+    """The seed study's models: our PSNR (mean over seeds) per scene and integrator beside the
+    seed's published PSNR."""
+    present = df[df.field.isin(SEED_PUBLISHED) & (df.status == STATUS_OK)]
+    if present.empty:
+        return None
+    rows = []
+    for (scene, f, integ), g in present.groupby(["scene", "field", "integrator"]):
+        label, pub = SEED_PUBLISHED[f]
+        rows.append(
+            {
+                "scene": scene,
+                "model": label,
+                "field": f,
+                "integrator": integ,
+                "seeds": g.seed.nunique(),
+                "ours PSNR": g.psnr.mean(),
+                "seed published PSNR": pub,
+            }
+        )
+    return md(pd.DataFrame(rows))
+
+
+# Orderings the seed states beyond its published means: (better, worse, the seed's words).
+SEED_EXTRA_CLAIMS = (("ours_grid31", "ours_grid15", "31 grid points over 15"),)
+
+
+def seed_claims(df: pd.DataFrame) -> str | None:
+    """Each ordering the seed's numbers imply between consecutive models (sorted by its
+    published PSNR), plus :data:`SEED_EXTRA_CLAIMS`, tested per scene and integrator on our
+    records with the paired comparison: holds (our CI says the same), reversed (our CI says the
+    opposite) or not resolved (the CI contains 0)."""
+    ok = df[df.status == STATUS_OK]
+    ranked = sorted(SEED_PUBLISHED, key=lambda f: SEED_PUBLISHED[f][1], reverse=True)
+    claims = [
+        (
+            hi,
+            lo,
+            f"{SEED_PUBLISHED[hi][0]} {SEED_PUBLISHED[hi][1]:.2f} > "
+            f"{SEED_PUBLISHED[lo][0]} {SEED_PUBLISHED[lo][1]:.2f}",
+        )
+        for hi, lo in zip(ranked[:-1], ranked[1:], strict=True)
+    ] + list(SEED_EXTRA_CLAIMS)
+    rows = []
+    for (scene, integ), g in ok.groupby(["scene", "integrator"]):
+        for hi, lo, words in claims:
+            a, b = g[g.field == hi], g[g.field == lo]
+            if a.empty or b.empty:
+                continue
+            xa, xb = V.paired_samples(pooled_per_view(a), pooled_per_view(b))
+            if not len(xa):
+                continue
+            c = V.compare(xa, xb)
+            verdict = {"better": "holds", "worse": "reversed"}.get(c.verdict, "not resolved")
+            rows.append(
+                {
+                    "scene": scene,
+                    "integrator": integ,
+                    "the seed's claim": words,
+                    "A": hi,
+                    "B": lo,
+                    **comparison_columns(c),
+                    "here": verdict,
+                }
+            )
+    if not rows:
+        return None
+    return pd.DataFrame(rows).to_markdown(index=False, disable_numparse=True)
+
+
+def papers_table() -> str:
+    rows = [
+        {"field": f, "paper": p, "PSNR": f"{psnr:.2f}", "SSIM": "" if s is None else f"{s:.3f}"}
+        for f, p, psnr, s in PAPERS_PUBLISHED
+    ]
+    # Formatted here: tabulate's number parsing would round SSIM to the PSNR's 2 places.
+    return pd.DataFrame(rows).to_markdown(index=False, disable_numparse=True)

@@ -1,0 +1,556 @@
+"""``nvs-report RESULTS_DIR -o reports/NAME.md``: result records -> markdown tables and figures.
+
+Reads records only (never trains). Writes ``NAME.md`` and its figures in ``NAME_files/``:
+per-scene field × integrator tables (PSNR, SSIM, train s, render ms per image, colour and
+density evaluations per ray, status), a PSNR-vs-train-time scatter, a PSNR-vs-colour-samples
+plot, an image grid (ground truth and every cell on the same test views), the seed-table
+comparison, and the papers' published numbers for context. ``--strict`` exits non-zero when a
+cell failed, a record is invalid, or fewer cells than ``--expect-cells`` are present.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+import pandas as pd
+
+from nvsbench.bench.records.reproduce import SUBCOMMANDS
+from nvsbench.bench.records.results import STATUS_OK
+from nvsbench.bench.report.cost import cost_section
+from nvsbench.bench.report.figures import (
+    ERROR_MAP_MAX,
+    GRID_VIEWS,
+    image_grid,
+    plot_curves,
+    plot_heatmap,
+    plot_psnr_vs_samples,
+    plot_psnr_vs_time,
+)
+from nvsbench.bench.report.frame import budget_swept, load_frame
+from nvsbench.bench.report.tables import (
+    at_time_table,
+    heat_frame,
+    heat_table,
+    late_gain_table,
+    md,
+    n_color_table,
+    one_seed_note,
+    paired_comparisons_by_budget,
+    papers_table,
+    scene_table,
+    seed_claims,
+    seed_mean_table,
+    seed_table,
+)
+from nvsbench.bench.stats import published
+from nvsbench.bench.stats import verdicts as V
+
+
+def _rel(path: Path, start: Path) -> str:
+    return os.path.relpath(path, start).replace(os.sep, "/")
+
+
+def provenance(records: list[dict]) -> str:
+    commits = sorted({(r.get("git") or {}).get("commit") or "unknown" for r in records})
+    dirty = sorted(
+        {
+            (r.get("git") or {}).get("commit") or "unknown"
+            for r in records
+            if (r.get("git") or {}).get("dirty")
+        }
+    )
+    devices = sorted({(r.get("machine") or {}).get("device", "?") for r in records})
+    procs = sorted({(r.get("machine") or {}).get("processor", "?") for r in records})
+    threads = sorted({str((r.get("machine") or {}).get("torch_threads", "?")) for r in records})
+    caps = sorted(
+        {c for r in records if (c := (r.get("machine") or {}).get("cpu_capability")) is not None}
+    )
+    modes = sorted(
+        {m for r in records if (m := (r.get("machine") or {}).get("cpu_kernels")) is not None}
+    )
+    protos = sorted(
+        {(r.get("protocol") or {}).get("name", "?") for r in records if r["status"] == STATUS_OK}
+    )
+    datasets = sorted(
+        {
+            f"{r.get('scene', '?')} {((r.get('dataset') or {}).get('files_sha256') or '?')[:12]}"
+            for r in records
+        }
+    )
+    v = records[0].get("versions", {}) if records else {}
+    lines = [
+        f"- protocol: {', '.join(protos)}",
+        f"- code: commit {', '.join(c[:12] for c in commits)}"
+        + (
+            f"; records of {', '.join(c[:12] for c in dirty)} ran with uncommitted code changes"
+            if dirty
+            else " (committed code, no local changes)"
+        ),
+        f"- device: {', '.join(devices)}; processor: {', '.join(procs)}; torch threads: "
+        f"{', '.join(threads)}"
+        + (f"; torch CPU kernels: {', '.join(caps)}" if caps else "")
+        + (f" (cpu_kernels={', '.join(modes)})" if modes else ""),
+        "- versions: " + ", ".join(f"{k} {val}" for k, val in v.items() if val),
+        "- datasets (scene, sha256 of its files): " + ", ".join(datasets),
+    ]
+    return "\n".join(lines)
+
+
+def _header_lines(df: pd.DataFrame, records: list[dict], name: str) -> list[str]:
+    """Title, cell counts and provenance (or that no record was found)."""
+    lines = [f"# Benchmark report: {name}", ""]
+    if df.empty:
+        return lines + ["No result records found.", ""]
+    n_ok = int((df.status == STATUS_OK).sum())
+    return lines + [
+        f"{len(df)} cells ({n_ok} ok, {len(df) - n_ok} failed) from result records.",
+        "",
+        "## Provenance",
+        "",
+        provenance(records),
+        "",
+    ]
+
+
+CELL_TABLE_OPEN_MAX = 12  # longer cell tables fold into a <details> block
+
+
+def heat_applies(ok: pd.DataFrame) -> bool:
+    """A heat map needs several integrators and one colour budget per configuration."""
+    return not ok.empty and ok.integrator.nunique() > 1 and not budget_swept(ok)
+
+
+def _heat_lines(scene, heat: pd.DataFrame, fig_dir: Path, md_dir: Path) -> list[str]:
+    """The field × integrator heat map: its markdown table and its figure."""
+    if heat.empty:
+        return []
+    p = fig_dir / f"{str(scene).replace('/', '_')}_heatmap.png"
+    plot_heatmap(heat, p)
+    return [
+        "PSNR, field × integrator: the mean over seeds and, in brackets, Δ to the field's best "
+        "(bold); ≈: within noise of the best, the paired 95% CI of the difference contains 0.",
+        "",
+        heat_table(heat),
+        "",
+        f"![heat map: Δ PSNR to each field's best]({_rel(p, md_dir)})",
+        "",
+    ]
+
+
+def _cell_table_lines(g: pd.DataFrame) -> list[str]:
+    """Every cell of the scene; folded (GitHub renders <details>) when it is long."""
+    table = scene_table(g)
+    if len(g) <= CELL_TABLE_OPEN_MAX:
+        return [table, ""]
+    return [
+        f"<details><summary>All {len(g)} cells: PSNR, SSIM, times, evaluations, status</summary>",
+        "",
+        table,
+        "",
+        "</details>",
+        "",
+    ]
+
+
+def _scene_table_lines(ok: pd.DataFrame, at_times: list[float] | None) -> list[str]:
+    """One scene's tables beyond the cell table and the heat map: seed note and means, the
+    n_color sweep, PSNR at training times and the late-gain table."""
+    lines = []
+    note = one_seed_note(ok)
+    if note:
+        lines += [note, ""]
+    means = seed_mean_table(ok) if not ok.empty else None
+    if means:
+        lines += ["Mean over seeds (std: sample standard deviation):", "", means, ""]
+    if not ok.empty and budget_swept(ok):
+        lines += [
+            "PSNR by colour evaluations per ray (n_color):",
+            "",
+            n_color_table(ok),
+            "",
+            "Training seconds by n_color:",
+            "",
+            n_color_table(ok, "train_s", ".1f"),
+            "",
+        ]
+    if at_times and not ok.empty:
+        lines += [
+            "PSNR at training time T, from each cell's anytime curve (the last "
+            "checkpoint at or before T; held-out pixels, see curve_set in the records):",
+            "",
+            at_time_table(ok, at_times),
+            "",
+        ]
+        late = late_gain_table(ok)
+        if late:
+            lines += [
+                "Still improving when the budget ended? PSNR on the curve's held-out "
+                "pixels at the last step minus at the last checkpoint in the first half "
+                "of the steps:",
+                "",
+                late,
+                "",
+            ]
+    return lines
+
+
+def _scene_figure_lines(scene, g: pd.DataFrame, ok: pd.DataFrame, fig_dir: Path, md_dir: Path):
+    """One scene's figures (written into ``fig_dir``) and their markdown links."""
+    if ok.empty:
+        return []
+    tag = str(scene).replace("/", "_")
+    p1, p2 = fig_dir / f"{tag}_psnr_vs_time.png", fig_dir / f"{tag}_psnr_vs_samples.png"
+    lines = []
+    p4 = fig_dir / f"{tag}_curves.png"
+    if plot_curves(ok, p4):
+        lines += [
+            "Anytime curves, a panel per field (colour: integrator):",
+            "",
+            f"![PSNR vs training seconds]({_rel(p4, md_dir)})",
+            "",
+        ]
+    plot_psnr_vs_time(ok, p1)
+    plot_psnr_vs_samples(ok, p2)
+    lines += [
+        "Test PSNR against cost, a panel per field (colour: integrator):",
+        "",
+        f"![PSNR vs train time]({_rel(p1, md_dir)})",
+        f"![PSNR vs colour samples]({_rel(p2, md_dir)})",
+        "",
+    ]
+    p3 = fig_dir / f"{tag}_grid.png"
+    if image_grid(g, p3):
+        lines += [
+            "Test views, a panel per field (lowest seed) on its hardest of the first "
+            f"{GRID_VIEWS} test views: ground truth, "
+            "then each integrator's render with the region where the field errs most outlined, "
+            f"that region zoomed, and the error map |render − gt| (magma, black 0 to bright "
+            f"{ERROR_MAP_MAX}).",
+            "",
+            f"![image grid]({_rel(p3, md_dir)})",
+            "",
+        ]
+    return lines
+
+
+def scene_heat(ok: pd.DataFrame) -> pd.DataFrame:
+    """The scene's heat-map cells (:func:`heat_frame`; empty where no heat map applies)."""
+    return heat_frame(ok) if heat_applies(ok) else heat_frame(ok.iloc[:0])
+
+
+def _scene_lines(
+    df: pd.DataFrame, at_times, fig_dir: Path, md_dir: Path, heats: dict | None = None
+) -> list[str]:
+    """A section per scene (heat map, cell table, tables, figures), then every scene's paired
+    comparisons in one section. Each scene's heat-map frame goes into ``heats``."""
+    lines, comparisons = [], []
+    for scene, g in df.groupby("scene"):
+        ok = g[g.status == STATUS_OK]
+        heat = scene_heat(ok)
+        if heats is not None:
+            heats[scene] = heat
+        lines += [f"## Scene `{scene}`", ""]
+        lines += _heat_lines(scene, heat, fig_dir, md_dir)
+        lines += _cell_table_lines(g)
+        lines += _scene_table_lines(ok, at_times)
+        if not ok.empty:
+            pc = paired_comparisons_by_budget(ok)
+            if pc:
+                comparisons += [f"Scene `{scene}`:", "", pc, ""]
+        lines += _scene_figure_lines(scene, g, ok, fig_dir, md_dir)
+    if comparisons:
+        lines += [
+            "## Paired comparisons (95% CI)",
+            "",
+            "ΔPSNR = A − B, the mean over test views × seeds, paired by view and seed; "
+            f"95% bootstrap CI (scipy.stats.bootstrap, BCa, {V.N_RESAMPLES} resamples). "
+            "better / worse: the CI excludes 0.",
+            "",
+            *comparisons,
+        ]
+    return lines
+
+
+def _failed_lines(df: pd.DataFrame) -> list[str]:
+    """The failed cells and their errors."""
+    failed = df[df.status != STATUS_OK]
+    if failed.empty:
+        return []
+    return ["## Failed cells", "", md(failed[["scene", "field", "integrator", "error"]]), ""]
+
+
+def _seed_study_lines(df: pd.DataFrame) -> list[str]:
+    """The seed study's models beside its published PSNR, and which of its orderings hold."""
+    st = seed_table(df)
+    if not st:
+        return []
+    lines = [
+        "## The seed's linear + square study",
+        "",
+        "The seed's published numbers come from its own scenes and protocol; "
+        "our scenes (generated Lego-like meshes, white background) differ, "
+        "so compare orderings, not values.",
+        "",
+        st,
+        "",
+    ]
+    claims = seed_claims(df)
+    if claims:
+        lines += [
+            "Which of the seed's orderings hold here: each claim A > B tested on our "
+            "records with the paired 95% CI above (holds / reversed: the CI excludes 0 "
+            "on the claimed / the opposite side). Each cell ran its field's own step "
+            "budget; the 'PSNR at T s' tables above compare the same cells at equal "
+            "training seconds.",
+            "",
+            claims,
+            "",
+        ]
+    return lines
+
+
+ALSO_FORMATS = {"PSNR": ".2f", "SSIM": ".4f", "ΔPSNR vs own": "+.2f", "render ms/img": ".0f"}
+
+
+def _also_rendered_lines(records: list[dict]) -> list[str]:
+    """One trained model, several renderers: each record's own test metrics beside those of
+    the integrators its ``eval.also_with`` named (the record's ``also_rendered``)."""
+    rows = []
+    for r in records:
+        if r.get("status") != STATUS_OK or not r.get("also_rendered"):
+            continue
+        own = {
+            "integrator": r["integrator"],
+            "psnr": r["metrics"]["psnr"],
+            "ssim": r["metrics"]["ssim"],
+            "render_s_per_image": r["timing"]["render_s_per_image"],
+        }
+        for a in [own, *r["also_rendered"]]:
+            row = {
+                "scene": r["scene"],
+                "field": r["field"],
+                "trained with": r["integrator"],
+                "seed": r["seed"],
+                "rendered by": a["integrator"],
+            }
+            if "skipped" in a:
+                row.update({"PSNR": None, "SSIM": None, "render ms/img": None})
+                row["note"] = a["skipped"]
+            else:
+                row["PSNR"], row["SSIM"] = a["psnr"], a["ssim"]
+                row["ΔPSNR vs own"] = a["psnr"] - own["psnr"]
+                row["render ms/img"] = 1000 * a["render_s_per_image"]
+            rows.append(row)
+    if not rows:
+        return []
+    table = pd.DataFrame(rows).sort_values(
+        ["scene", "field", "trained with", "seed"], kind="stable"
+    )
+    return [
+        "## One trained model, several renderers",
+        "",
+        "Each model rendered on the same test views by the integrator it trained with (first "
+        "row) and by the others its cell's eval.also_with named; ΔPSNR against the first row.",
+        "",
+        md(table, floatfmt=tuple(ALSO_FORMATS.get(c, "") for c in table.columns)),
+        "",
+    ]
+
+
+def _extra_lines(extra_sections: list[Path] | None) -> list[str]:
+    """Each given markdown file that exists, verbatim (e.g. the nvs-perf section)."""
+    lines = []
+    for sec in extra_sections or []:
+        if Path(sec).exists():
+            lines += [Path(sec).read_text().strip(), ""]
+    return lines
+
+
+def _papers_lines() -> list[str]:
+    """The papers' own NeRF-synthetic means, for context."""
+    return [
+        "## Published numbers for context",
+        "",
+        "Mean test PSNR / SSIM on NeRF-synthetic (800×800, 8 scenes, paper-scale GPU "
+        "training) as each paper reports them; our scenes, resolution and budgets differ.",
+        "",
+        papers_table(),
+        "",
+    ]
+
+
+def _invalid_lines(problems: list[str]) -> list[str]:
+    """The records that could not be read."""
+    if not problems:
+        return []
+    return ["## Invalid records (ignored)", ""] + [f"- {p}" for p in problems] + [""]
+
+
+def write_report(
+    results_dir: Path,
+    out: Path,
+    title: str | None = None,
+    extra_sections: list[Path] | None = None,
+    at_times: list[float] | None = None,
+    html: bool = False,
+) -> tuple[Path, pd.DataFrame, list[str]]:
+    """Write the report of ``results_dir``'s records to ``out`` (figures in ``<stem>_files/``);
+    return ``(out, the records' frame, the invalid records)``. The markdown is a sequence of
+    sections, each a function returning its lines: a new section is one more ``lines +=``.
+    With ``html``, the same lines and frame also make ``<stem>.html`` (bench/report/html.py)."""
+    results_dir, out = Path(results_dir), Path(out)
+    df, records, problems = load_frame(results_dir)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig_dir = out.parent / f"{out.stem}_files"
+    fig_dir.mkdir(exist_ok=True)
+    lines = _header_lines(df, records, title or out.stem)
+    heats: dict = {}
+    if not df.empty:
+        lines += _scene_lines(df, at_times, fig_dir, out.parent, heats)
+        lines += _failed_lines(df)
+        lines += _seed_study_lines(df)
+    lines += _also_rendered_lines(records)
+    lines += _extra_lines(extra_sections)
+    lines += cost_section(records)  # bench/report/cost.py: cost in reference units, speed-ups
+    lines += published.published_section(df, records)  # per-scene papers' numbers, Kendall tau
+    lines += _papers_lines()
+    lines += _invalid_lines(problems)
+    out.write_text("\n".join(lines))
+    if html:
+        from nvsbench.bench.report.html import write_html
+
+        write_html(lines, df, heats, out.with_suffix(".html"), fig_dir, title or out.stem)
+    return out, df, problems
+
+
+class ReportCallback:
+    """Hydra callback: write the report when a multirun ends and print its path."""
+
+    def __init__(
+        self,
+        name: str,
+        out_dir: str = "reports",
+        extra_sections=None,
+        at_times=None,
+        html: bool = False,
+    ):
+        self.name, self.out_dir, self.html = name, out_dir, bool(html)
+        self.extra_sections = list(extra_sections or [])
+        self.at_times = [float(t) for t in at_times] if at_times else None
+
+    def on_multirun_end(self, config, **kwargs) -> None:
+        out = Path(self.out_dir) / f"{self.name}.md"
+        path, df, _ = write_report(
+            Path(config.results_dir),
+            out,
+            title=self.name,
+            extra_sections=[Path(p) for p in self.extra_sections],
+            at_times=self.at_times,
+            html=self.html,
+        )
+        n_failed = int((df.status != STATUS_OK).sum()) if not df.empty else 0
+        print(f"[nvs-report] {len(df)} cells, {n_failed} failed -> report: {path}")
+
+    # Hydra calls these too; nothing to do.
+    def on_run_start(self, config, **kwargs): ...
+    def on_run_end(self, config, **kwargs): ...
+    def on_multirun_start(self, config, **kwargs): ...
+    def on_job_start(self, config, **kwargs): ...
+    def on_job_end(self, config, job_return, **kwargs): ...
+
+
+def main(argv=None) -> int:
+    """``nvs-report``: 0, 1 (``--strict`` and a failed, invalid or missing cell) or 2 (a misused
+    argument, refused in one line before anything is read or written). ``nvs-report compare``
+    and ``nvs-report export``: :mod:`nvsbench.bench.records.reproduce`."""
+    from nvsbench.bench.config import schema as S
+    from nvsbench.bench.config.entry import ArgParser, refuse
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] in SUBCOMMANDS:  # nvs-report compare REF RESULTS | export RESULTS OUT
+        return SUBCOMMANDS[argv[0]](argv[1:])
+    ap = ArgParser(prog="nvs-report", description=__doc__.splitlines()[0])
+    ap.add_argument(
+        "results_dir", type=Path, help="folder with result records (searched recursively)"
+    )
+    ap.add_argument(
+        "-o", "--out", type=Path, default=None, help="report path (default reports/<dir name>.md)"
+    )
+    ap.add_argument("--title", default=None)
+    ap.add_argument(
+        "--section",
+        action="append",
+        type=Path,
+        default=[],
+        help="a markdown file to include (e.g. the nvs-perf section); repeatable",
+    )
+    ap.add_argument(
+        "--strict",
+        action="store_true",
+        help="exit 1 if any cell failed, a record is invalid, or cells are missing",
+    )
+    ap.add_argument(
+        "--expect-cells",
+        type=int,
+        default=None,
+        help="with --strict: the number of cells the sweep should have produced",
+    )
+    ap.add_argument(
+        "--at-time",
+        default=None,
+        help="comma-separated training seconds, e.g. 10,30,100: a 'PSNR at T s' table per scene",
+    )
+    ap.add_argument(
+        "--html",
+        action="store_true",
+        help="also write <out stem>.html: the same report as one page with sortable tables, "
+        "interactive curves and an image comparison (opens from disk, no network)",
+    )
+    a = ap.parse_args(argv)
+    out = a.out or Path("reports") / f"{a.results_dir.resolve().name}.md"
+    try:
+        try:
+            at_times = [float(t) for t in a.at_time.split(",")] if a.at_time else None
+        except ValueError:
+            at_times = []
+        if at_times is not None and not (at_times and all(t > 0 for t in at_times)):
+            raise S.ConfigError("--at-time", a.at_time, "give positive seconds like 10,30,100")
+        if not a.results_dir.is_dir():
+            raise S.ConfigError("results_dir", a.results_dir, "not a folder of results")
+        S.integer(0, null=True).check("--expect-cells", a.expect_cells)
+        for sec in a.section:
+            if not sec.is_file():
+                raise S.ConfigError("--section", sec, "no such file (a markdown section)")
+        S.writable_file("--out", out)
+    except S.ConfigError as e:
+        return refuse("nvs-report", e)
+    path, df, problems = write_report(a.results_dir, out, a.title, a.section, at_times, html=a.html)
+    n_failed = int((df.status != STATUS_OK).sum()) if not df.empty else 0
+    print(
+        f"[nvs-report] {len(df)} cells, {n_failed} failed -> report: {path}"
+        + (f" and {path.with_suffix('.html')}" if a.html else "")
+    )
+    if a.strict:
+        bad = []
+        if n_failed:
+            bad.append(
+                f"{n_failed} failed cell(s): "
+                + "; ".join(
+                    f"{r.field}/{r.integrator}: {r.error}"
+                    for r in df[df.status != STATUS_OK].itertuples()
+                )
+            )
+        if problems:
+            bad.append(f"{len(problems)} invalid record(s)")
+        if a.expect_cells is not None and len(df) < a.expect_cells:
+            bad.append(f"{len(df)} cells present, {a.expect_cells} expected")
+        if bad:
+            print("nvs-report --strict: " + " | ".join(bad), file=sys.stderr)
+            return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

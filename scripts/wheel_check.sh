@@ -72,7 +72,7 @@ print(f"wheel-check: {len(names)} packages and modules import from the wheel")
 EOF
 
 # The configs shipped in the wheel give the same sweep of every field as the checkout's.
-want=$("$PY" -c "from nvsbench.bench import catalog; print(catalog.sweep('field'))")
+want=$("$PY" -c "from nvsbench.bench.config import catalog; print(catalog.sweep('field'))")
 got=$("$venv/bin/nvs-bench" experiment=smoke --cfg hydra --resolve -p hydra.sweeper.params \
   | sed -n 's/^field: //p')
 if [ "$got" != "$want" ]; then

@@ -21,7 +21,7 @@ import torch
 from PIL import Image
 
 from nvsbench.bench.cell.data import WHITE, RayBatch, composite_render
-from nvsbench.bench.stats import lpips as lpips_metric
+from nvsbench.bench.stats import lpips
 from nvsbench.bench.stats.metrics import PROTOCOL, UINT8_MAX, image_metrics, psnr, quantize_uint8
 from nvsbench.scenes.blender import sha256_file
 
@@ -184,16 +184,14 @@ def add_lpips(per_view: list[dict], out_dir: Path) -> dict:
     ``per_view`` entry) where the weights are on disk; return ``{"lpips": mean, "lpips_net":
     backbone, "lpips_weights": {sha256 of both weight files}}``, or ``{"lpips": None,
     "lpips_reason": why}`` (weights missing, images too small)."""
-    model, reason = lpips_metric.load_lpips()
+    model, reason = lpips.load_lpips()
     values = []
     if model is not None:
         try:
             for k in range(len(per_view)):
                 pred = read_png(Path(out_dir) / f"render_{k:03d}.png")
                 values.append(
-                    lpips_metric.lpips_uint8(
-                        model, pred, read_png(Path(out_dir) / f"gt_{k:03d}.png")
-                    )
+                    lpips.lpips_uint8(model, pred, read_png(Path(out_dir) / f"gt_{k:03d}.png"))
                 )
         except ValueError as e:
             model, reason = None, str(e)

@@ -10,7 +10,7 @@ A misuse raises :class:`ConfigError`, whose text is one line: the key, the value
 allowed, e.g. ``threads=0: must be an integer >= 1 or null (cores / n_jobs)``. The checks only
 read the config (and the file system, for output folders): they never add a key, so a valid
 cell's config hash is what it was. ``nvsbench.bench.config.entry`` runs them from the command line.
-The rules' building blocks are in ``config_rules``, the constructor checks in ``config_targets``.
+The rules' building blocks are in ``rules``, the constructor checks in ``targets``.
 """
 
 from __future__ import annotations

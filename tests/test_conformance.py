@@ -32,7 +32,7 @@ from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
 from nvsbench.bench.cell.data import rays_from_images
-from nvsbench.bench.cell.train import image_step_loss, step_loss, train_field
+from nvsbench.bench.cell.train import step_loss, train_field
 from nvsbench.configs import CONFIG_DIR
 from nvsbench.methods.camera import Camera
 from nvsbench.methods.fields.base import CapabilityError, ExactOpticalDepth
@@ -171,7 +171,7 @@ def test_image_pair_contract(field_path, integrator_path):
     assert out.opacity.min() >= -RANGE_TOL and out.opacity.max() <= 1 + RANGE_TOL
     assert (out.depth >= -RANGE_TOL).all()
     assert isinstance(out.density_evals, int) and 0 < out.color_evals <= out.density_evals
-    loss, _ = image_step_loss(field, out, torch.full((n, 3), 0.5), IMAGE_SIZE, IMAGE_SIZE)
+    loss, _ = step_loss(field, out, torch.full((n, 3), 0.5), (IMAGE_SIZE, IMAGE_SIZE))
     loss.backward()
     grads = [p.grad for p in field.parameters() if p.requires_grad and p.grad is not None]
     assert grads and all(torch.isfinite(g).all() for g in grads)

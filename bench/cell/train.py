@@ -135,14 +135,23 @@ def rebuild_optimizer(field_module, old: torch.optim.Optimizer, lr: float):
     return opt
 
 
-def step_loss(field_module, out, rgb: Tensor) -> tuple[Tensor, Tensor]:
-    """The training objective of one batch and its photometric part: MSE of the
-    white-composited render against ``rgb``, plus the same for each auxiliary prediction of the
-    integrator (NeRF's coarse pass), plus the field's regularizer."""
-    mse = torch.mean((composite_render(out.rgb, out.opacity) - rgb) ** 2)
-    loss = mse
-    for aux, aux_opacity in zip(out.aux_rgb, out.aux_opacity, strict=True):
-        loss = loss + torch.mean((composite_render(aux, aux_opacity) - rgb) ** 2)
+def step_loss(
+    field_module, out, rgb: Tensor, image_hw: tuple[int, int] | None = None
+) -> tuple[Tensor, Tensor]:
+    """The training objective of one batch and its photometric part, the MSE of the
+    white-composited render against ``rgb``: that MSE plus the same for each auxiliary prediction
+    of the integrator (NeRF's coarse pass) or, for one whole rendered image (``image_hw`` =
+    ``(H, W)``, ``rgb`` ``[H * W, 3]``), the field's ``image_loss`` of the ``[H, W, 3]`` render;
+    plus the field's regularizer → ``(loss, photometric mse)``."""
+    pred = composite_render(out.rgb, out.opacity)
+    mse = torch.mean((pred - rgb) ** 2)
+    if image_hw is None:
+        loss = mse
+        for aux, aux_opacity in zip(out.aux_rgb, out.aux_opacity, strict=True):
+            loss = loss + torch.mean((composite_render(aux, aux_opacity) - rgb) ** 2)
+    else:
+        h, w = image_hw
+        loss = field_module.image_loss(pred.reshape(h, w, 3), rgb.reshape(h, w, 3))
     reg = field_module.regularizer()
     if reg is not None:
         loss = loss + reg
@@ -160,19 +169,6 @@ def frozen_rng(device: torch.device):
     np.random.set_state(np_state)
 
 
-def image_step_loss(field_module, out, rgb: Tensor, height: int, width: int):
-    """The objective of one whole rendered image: the field's ``image_loss`` of the
-    white-composited ``[H, W, 3]`` render against ``rgb`` ``[H * W, 3]``, plus the field's
-    regularizer → ``(loss, photometric mse)``."""
-    pred = composite_render(out.rgb, out.opacity)
-    mse = torch.mean((pred - rgb) ** 2)
-    loss = field_module.image_loss(pred.reshape(height, width, 3), rgb.reshape(height, width, 3))
-    reg = field_module.regularizer()
-    if reg is not None:
-        loss = loss + reg
-    return loss, mse
-
-
 def trains_on_images(integrator) -> bool:
     """Whether ``integrator`` draws whole images (and so trains on them)."""
     return bool(getattr(integrator, "renders_images", False))
@@ -188,7 +184,7 @@ def batch_loss(field_module, integrator, data: RayBatch, batch_rays: int, gen, d
         n_img, h, w = data.image_shape
         k = int(torch.randint(n_img, (1,), generator=gen))
         out = integrator.render_image(field_module, data.camera(k), train=True, generator=gen)
-        loss, mse = image_step_loss(field_module, out, data.image(k).rgb, h, w)
+        loss, mse = step_loss(field_module, out, data.image(k).rgb, (h, w))
         return loss, mse, out
     idx = torch.randint(len(data), (batch_rays,), generator=gen).to(device)
     batch = data.index(idx)

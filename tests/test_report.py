@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from nvsbench.bench.records.results import SCHEMA_VERSION, config_hash, write_json_atomic
+from records_helpers import PROTOCOL, record, write_record
+
 from nvsbench.bench.report import writer as report
 
 
@@ -24,23 +25,9 @@ def make_record(
         "integrator": {"name": integrator, "n_color": n_color},
         "seed": seed,
     }
-    rec = {
-        "schema_version": SCHEMA_VERSION,
-        "cell": f"{field}-{integrator}-{n_color}" + (f"-s{seed}" if seed else ""),
-        "scene": "toy",
-        "field": field,
-        "integrator": integrator,
-        "budget": "smoke",
-        "seed": seed,
-        "config": config,
-        "config_hash": config_hash(config),
-        "status": "ok" if psnr is not None else "failed",
-        "timing": {"train_s": 1.0, "render_s_per_image": 0.01},
-        "git": {"commit": "0" * 40, "dirty": False},
-        "machine": {"device": "cpu"},
-        "protocol": {"name": "nvsbench-white-uint8-v1"},
-        "versions": {"torch": "x"},
-    }
+    cell = f"{field}-{integrator}-{n_color}" + (f"-s{seed}" if seed else "")
+    status = "ok" if psnr is not None else "failed"
+    rec = record(field, integrator, config, cell, seed=seed, status=status, protocol=PROTOCOL)
     if psnr is not None:
         rec["metrics"] = {"psnr": psnr, "ssim": 0.9}
         if per_view is not None:
@@ -50,9 +37,7 @@ def make_record(
         rec["error"] = error
     if curve is not None:
         rec["curve"] = curve
-    path = root / "toy" / rec["cell"] / "result.json"
-    write_json_atomic(path, rec)
-    return path
+    return write_record(root, rec)
 
 
 def test_report_tables_and_strict_mode(tmp_path):

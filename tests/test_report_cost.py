@@ -5,8 +5,9 @@ from __future__ import annotations
 import json
 
 import numpy as np
+from records_helpers import PROTOCOL, record, write_record
 
-from nvsbench.bench.records.results import SCHEMA_VERSION, config_hash, write_json_atomic
+from nvsbench.bench.records.results import write_json_atomic
 from nvsbench.bench.report import cost as report_cost
 from nvsbench.bench.report import writer as report
 
@@ -32,26 +33,18 @@ def cost_record(
         | ({"ref_units": float(u), "idle_s": float(u) * REF_S, "cpu_s": t} if with_cost else {})
         for s, t, u in zip(steps, times, units, strict=True)
     ]
-    rec = {
-        "schema_version": SCHEMA_VERSION,
-        "cell": f"{field}-{integrator}-s{seed}",
-        "scene": "toy",
-        "field": field,
-        "integrator": integrator,
-        "budget": "smoke",
-        "seed": seed,
-        "config": config,
-        "config_hash": config_hash(config),
-        "status": "ok",
-        "timing": {"train_s": times[-1], "render_s_per_image": 0.01, "cpu_s": times[-1]},
-        "metrics": {"psnr": 30.0, "ssim": 0.9},
-        "eval_counts": {"color_evals_per_ray": 16, "density_evals_per_ray": 16},
-        "git": {"commit": "0" * 40, "dirty": False},
-        "machine": {"device": "cpu"},
-        "protocol": {"name": "nvsbench-white-uint8-v1"},
-        "versions": {"torch": "x"},
-        "curve": curve,
-    }
+    rec = record(
+        field,
+        integrator,
+        config,
+        f"{field}-{integrator}-s{seed}",
+        seed=seed,
+        timing={"train_s": times[-1], "render_s_per_image": 0.01, "cpu_s": times[-1]},
+        metrics={"psnr": 30.0, "ssim": 0.9},
+        eval_counts={"color_evals_per_ray": 16, "density_evals_per_ray": 16},
+        protocol=PROTOCOL,
+        curve=curve,
+    )
     if with_cost:
         rec["cost"] = {
             "samples": samples,
@@ -61,7 +54,7 @@ def cost_record(
             "clock": "wall",
             "idle_reference_s": REF_S,
         }
-    write_json_atomic(root / "toy" / rec["cell"] / "result.json", rec)
+    write_record(root, rec)
 
 
 def section(results, tmp_path) -> str:

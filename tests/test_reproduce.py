@@ -14,12 +14,12 @@ import subprocess
 import sys
 from pathlib import Path
 
+from records_helpers import record, write_record
+
 from nvsbench.bench.records import reproduce
 from nvsbench.bench.records.results import (
-    SCHEMA_VERSION,
     config_hash,
     find_records,
-    write_json_atomic,
 )
 from nvsbench.bench.report import writer as report
 
@@ -53,29 +53,20 @@ def make_record(
         "seed": seed,
         "device": device,
     }
-    chash = config_hash(config)
     files = FILES if files is None else files
-    digest = config_hash(files)
-    rec = {
-        "schema_version": SCHEMA_VERSION,
-        "cell": f"{field}-{integrator}-smoke-s{seed}-{chash[:10]}",
-        "scene": "toy",
-        "field": field,
-        "integrator": integrator,
-        "budget": "smoke",
-        "seed": seed,
-        "config": config,
-        "config_hash": chash,
-        "status": "ok" if per_view is not None else "failed",
-        "timing": {"train_s": 1.0, "render_s_per_image": 0.01},
-        "git": {"commit": "0" * 40, "dirty": False},
-        "machine": {"device": device, "torch_threads": threads, "cpu_capability": capability},
-        "versions": {"torch": "x"},
-        "dataset": {"files_sha256": digest, "files": files},
-        "renders": {"r_0.png": "ab" * 32},
-        "traceback": "Traceback ...",
-        "cost": {"samples": [[0.0, 1.0, 1.0]], "ref_units": 3.0},
-    }
+    rec = record(
+        field,
+        integrator,
+        config,
+        f"{field}-{integrator}-smoke-s{seed}-{config_hash(config)[:10]}",
+        seed=seed,
+        status="ok" if per_view is not None else "failed",
+        machine={"device": device, "torch_threads": threads, "cpu_capability": capability},
+        dataset={"files_sha256": config_hash(files), "files": files},
+        renders={"r_0.png": "ab" * 32},
+        traceback="Traceback ...",
+        cost={"samples": [[0.0, 1.0, 1.0]], "ref_units": 3.0},
+    )
     if per_view is not None:
         mean = sum(per_view) / len(per_view)
         rec["metrics"] = {
@@ -85,9 +76,7 @@ def make_record(
         }
     else:
         rec["error"] = "TrainingDiverged: nan"
-    path = root / "toy" / rec["cell"] / "result.json"
-    write_json_atomic(path, rec)
-    return path
+    return write_record(root, rec)
 
 
 def results(root: Path, shift: dict | None = None, skip=(), **kw) -> Path:

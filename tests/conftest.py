@@ -12,6 +12,10 @@ from pathlib import Path
 import pytest
 import yaml
 
+# Before anything imports torch: idle OpenMP workers sleep here as in the console scripts
+# (nvsbench.bench.cell.threads), so the suite does not spin beside other work.
+import nvsbench.bench  # noqa: F401
+
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 
 # Tiny but complete datasets: every split present, views from all around.

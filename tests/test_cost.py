@@ -3,6 +3,8 @@ step alone does not; the reference probe; costs read from curves."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 import torch
@@ -139,6 +141,7 @@ def test_the_unit_clock_is_cpu_time_at_one_thread_with_cpu_positions():
     four = [[1.0, 0.5, 0.25, 0.9]]
     assert cost.unit_clock(four, threads=1) == cost.CLOCK_CPU
     assert cost.unit_clock(four, threads=2) == cost.CLOCK_WALL  # spin-waiting: CPU no measure
+    assert cost.unit_clock(four, threads=2, passive=True) == cost.CLOCK_CPU  # workers sleep
     assert cost.unit_clock([[1.0, 0.5, 0.25]], threads=1) == cost.CLOCK_WALL  # older record
     assert cost.unit_clock([[1.0, 0.5, 0.0, 0.9]], threads=1) == cost.CLOCK_WALL
     with pytest.raises(ValueError, match="unit clock"):
@@ -193,23 +196,54 @@ def test_reference_timing_reports_medians():
     assert 0 < t["wall_p10_ms"] <= t["wall_ms"] <= t["wall_p90_ms"] and t["cpu_ms"] > 0
 
 
-def test_equal_time_idle_constant_needs_a_given_value_above_one_thread():
+def test_equal_time_idle_constant_at_more_threads(monkeypatch):
     from omegaconf import OmegaConf
 
+    from nvsbench.bench.cell import budget as budget_module
     from nvsbench.bench.cell.budget import idle_reference_seconds
 
-    recs = [
-        {
-            "status": "ok",
-            "config": {"device": "cpu"},
-            "cost": {"reference": cost.REFERENCE_NAME, "threads": 1, "idle_reference_s": v},
-        }
-        for v in (0.004, 0.005, 0.009)
-    ]
-    assert idle_reference_seconds(recs, "cpu", 1) == 0.005  # the folder's median
+    def recs(threads, clock, values=(0.004, 0.005, 0.009)):
+        return [
+            {
+                "status": "ok",
+                "config": {"device": "cpu"},
+                "cost": {
+                    "reference": cost.REFERENCE_NAME,
+                    "threads": threads,
+                    "clock": clock,
+                    "idle_reference_s": v,
+                },
+            }
+            for v in values
+        ]
+
+    one, spun, slept = recs(1, "cpu"), recs(2, "wall"), recs(2, "cpu")
+    assert idle_reference_seconds(one, "cpu", 1) == 0.005  # the folder's median
     given = OmegaConf.create({"idle_reference_ms": 6.5, "idle_reference_threads": 2})
-    assert idle_reference_seconds(recs, "cpu", 2, given) == pytest.approx(0.0065)
-    with pytest.raises(ValueError, match="at 2 torch thread.*idle_reference_threads=1"):
-        idle_reference_seconds(recs, "cpu", 1, given)  # a constant for another thread count
-    with pytest.raises(ValueError, match="idle_reference_ms.*nvs-perf --reference"):
-        idle_reference_seconds(recs, "cpu", 2, OmegaConf.create({"idle_reference_ms": None}))
+    assert idle_reference_seconds(spun, "cpu", 2, given) == pytest.approx(0.0065)
+    # spinning workers: only a constant for their thread count, named in the error
+    with pytest.raises(ValueError, match="OMP_WAIT_POLICY=PASSIVE.*idle_reference_threads=2"):
+        idle_reference_seconds(spun, "cpu", 2, OmegaConf.create({"idle_reference_ms": None}))
+    at_one = OmegaConf.create({"idle_reference_ms": 7.0, "idle_reference_threads": 1})
+    with pytest.raises(ValueError, match="spinning"):
+        idle_reference_seconds(spun, "cpu", 2, at_one)
+    # sleeping workers: their own median (CPU per thread), or the constant at another thread
+    # count scaled by the reference's CPU time there over here, per thread
+    assert idle_reference_seconds(slept, "cpu", 2) == 0.005
+    monkeypatch.setattr(cost, "thread_scaling", lambda at, threads, device: 1.25)
+    monkeypatch.setattr(budget_module, "waits_passively", lambda: True)
+    assert idle_reference_seconds(slept, "cpu", 2, at_one) == pytest.approx(0.007 * 1.25 / 2)
+    assert idle_reference_seconds(one, "cpu", 2, at_one) == pytest.approx(0.007 * 1.25 / 2)
+    monkeypatch.setattr(budget_module, "waits_passively", lambda: False)
+    with pytest.raises(ValueError, match="spinning OpenMP workers inflate"):
+        idle_reference_seconds(slept, "cpu", 2, at_one)
+    with pytest.raises(ValueError, match="no ok record at 2 torch threads"):
+        idle_reference_seconds([], "cpu", 2)
+
+
+def test_thread_scaling_measures_cpu_time_and_restores_the_thread_count():
+    before = torch.get_num_threads()
+    scale = cost.thread_scaling(1, 2, n=3)  # near 1 with sleeping workers
+    assert math.isfinite(scale) and scale > 0
+    assert torch.get_num_threads() == before
+    assert cost.thread_scaling(1, 1, n=3) == 1.0

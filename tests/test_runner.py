@@ -106,13 +106,18 @@ def test_record_carries_cpu_time_load_and_the_reference_cost(sweep_dir):
         # a sample at each checkpoint and at the end, on the training clock
         assert len(c["samples"]) >= len(r["curve"]) + 1
         assert c["samples"][-1][0] == pytest.approx(t["train_s"])
-        # the normalisation is recomputable from the raw samples
+        # the normalisation is recomputable from the raw samples, on the clock the record names
+        # (CPU time: workers sleep, nvs-bench's default OpenMP wait policy)
+        assert c["omp_wait_policy"] == r["machine"]["omp_wait_policy"] == "PASSIVE"
         again = cost.cell_cost(
             [p["train_s"] for p in r["curve"]] + [t["train_s"]],
             c["samples"],
             c["calibration"],
             c["threads"],
+            [p["cpu_s"] for p in r["curve"]] + [t["cpu_s"]],
+            passive=True,
         )
+        assert again.clock == c["clock"] == cost.CLOCK_CPU
         assert again.ref_units[-1] == pytest.approx(c["ref_units"])
         assert again.idle_s[-1] == pytest.approx(c["idle_s"])
         assert [p["ref_units"] for p in r["curve"]] == pytest.approx(again.ref_units[:-1])
@@ -309,11 +314,16 @@ def equal_time_cell(
 
 
 def busy_copy(
-    rec: dict, root: Path, slow_down: float, keep_cost: bool = True, threads: int | None = None
+    rec: dict,
+    root: Path,
+    slow_down: float,
+    keep_cost: bool = True,
+    threads: int | None = None,
+    passive: bool = False,
 ) -> None:
     """``rec`` as if its run had shared its core: every wall time (training and reference)
-    stretched by ``slow_down``, CPU times unchanged; or, without ``keep_cost``, as written
-    before the cost model."""
+    stretched by ``slow_down``, CPU times unchanged (at ``threads``, with sleeping workers if
+    ``passive``); or, without ``keep_cost``, as written before the cost model."""
     rec = json.loads(json.dumps({k: v for k, v in rec.items() if k != "_dir"}))
     rec["timing"]["train_s"] *= slow_down
     if keep_cost:
@@ -330,8 +340,10 @@ def busy_copy(
             c["calibration"],
             c["threads"],
             [rec["timing"]["cpu_s"]],
+            passive=passive,
         )
         c["ref_units"], c["idle_reference_s"] = cc.ref_units[-1], cc.idle_reference_s
+        c["clock"] = cc.clock
     else:
         del rec["cost"]
     path = root / rec["scene"] / rec["cell"] / "result.json"
@@ -378,12 +390,23 @@ def test_equal_wall_time_budget_scales_steps_from_the_reference_cost(tmp_path):
     assert proc.returncode == 0 and "warning: budget.wall_s" in proc.stderr, proc.stderr[-3000:]
     (rec_old,) = records(tmp_path / "wall_old")
     assert rec_old["train"]["steps"] == max(1, round(15 * wall_s / ref["timing"]["train_s"]))
-    # a reference at 2 threads: its CPU time per thread is no idle time, so the idle constant
-    # must be given; the error names it, and with it the steps follow
+    # a reference at 2 threads whose workers spun: its CPU time per thread is no idle time, so
+    # the idle constant must be given for 2 threads; the error names it, and with it the steps
+    # follow
     two = tmp_path / "two" / "results"
     busy_copy(ref, two, 1.0, threads=2)
     proc = equal_time_cell(two, tmp_path / "wall_two", "quadrature", wall_s)
     assert proc.returncode == 1 and "idle_reference_threads=2" in proc.stderr, proc.stderr[-3000:]
+    assert "OMP_WAIT_POLICY=PASSIVE" in proc.stderr
+    # ... whose workers slept: the one-thread constant carries over, scaled by the reference's
+    # CPU time at 2 threads over at 1 (measured as the cell starts), per thread
+    slept = tmp_path / "slept" / "results"
+    busy_copy(ref, slept, 1.0, threads=2, passive=True)
+    proc = equal_time_cell(slept, tmp_path / "wall_slept", "quadrature", wall_s)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    (rec_slept,) = records(tmp_path / "wall_slept")
+    idle_two = rec_slept["train"]["calibrated_from"]["idle_reference_s"]
+    assert 0.007 * 0.9 / 2 < idle_two < 0.007 * 2.5 / 2  # per thread; 2 threads cost some CPU
     given = ["budget.idle_reference_ms=5", "budget.idle_reference_threads=2"]
     proc = equal_time_cell(two, tmp_path / "wall_two_given", "quadrature", wall_s, *given)
     assert proc.returncode == 0, proc.stderr[-3000:]

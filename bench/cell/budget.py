@@ -11,6 +11,7 @@ import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
 from nvsbench.bench.cell.resources import resolve_device
+from nvsbench.bench.cell.threads import WAIT_ENV, waits_passively
 from nvsbench.bench.records import results as R
 from nvsbench.bench.stats import cost
 from nvsbench.scenes import suite
@@ -109,39 +110,53 @@ def wall_time_steps(cfg: DictConfig) -> tuple[int, dict]:
 def idle_reference_seconds(
     records: list[R.Record], device: str, threads: int, budget: DictConfig | None = None
 ) -> float:
-    """Seconds per reference unit on an idle machine, one constant for a calibration folder:
-    ``budget.idle_reference_ms`` when set, the reference's idle wall time at
+    """Seconds per reference unit on an idle machine, one constant for a calibration folder.
+
+    ``budget.idle_reference_ms`` when set: the reference's idle wall time at
     ``budget.idle_reference_threads`` (a property of a kind of machine, measured once on an idle
     one with ``nvs-perf --reference``; budget=equal_time gives this project's, so S seconds mean
-    S idle seconds there and the steps follow the units alone, whatever the load); else, at one
-    thread, the median of the folder's ok records' ``cost.idle_reference_s`` on ``device`` (the
-    reference's CPU time, which moves with the load they ran under: docs/design.md §10). At more
-    threads CPU time per thread holds spin-waiting and is no idle wall time, so there the
-    constant must be given for that thread count."""
-    given = budget.get("idle_reference_ms") if budget is not None else None
-    if given is not None:
-        at = int(budget.get("idle_reference_threads") or 1)
-        if at != threads:
-            raise ValueError(
-                f"budget.idle_reference_ms is the reference's idle time at {at} torch "
-                f"thread(s) but the calibration record ran at {threads}: give "
-                f"budget.idle_reference_ms and budget.idle_reference_threads={threads} (nvs-perf "
-                f"--reference --threads {threads} on an idle machine)"
-            )
-        return float(given) / 1000
-    if threads != 1:
-        raise ValueError(
-            f"budget.wall_s at {threads} torch threads needs budget.idle_reference_ms (the "
-            f"reference workload's wall ms on an idle machine at {threads} threads: nvs-perf "
-            f"--reference --threads {threads}) and budget.idle_reference_threads={threads}, "
-            "or threads=1"
-        )
-    idle = [
-        r["cost"]["idle_reference_s"]
+    S idle seconds there and the steps follow the units alone, whatever the load). Records at
+    another thread count whose workers slept (CPU unit clock) take it scaled by the reference's
+    CPU time at their thread count over at its own, measured now (:func:`cost.thread_scaling`:
+    CPU time holds under load), per thread: the idle seconds of a CPU-clock record are its CPU
+    seconds per thread on an idle machine (docs/design.md §10). Without the constant: the median
+    of the folder's ok records' ``cost.idle_reference_s`` on ``device`` at that thread count (the
+    reference's CPU time per thread, which moves with the load they ran under). Records on the
+    wall clock at more than one thread (workers spinning) have no such constant and are refused
+    with the fix."""
+    mine = [
+        r
         for r in records
         if r["status"] == R.STATUS_OK
         and (r.get("cost") or {}).get("reference") == cost.REFERENCE_NAME
         and r["cost"].get("threads") == threads
         and r["config"].get("device") == device
     ]
-    return float(np.median(idle))
+    given = budget.get("idle_reference_ms") if budget is not None else None
+    at = int(budget.get("idle_reference_threads") or 1) if given is not None else threads
+    if given is not None and at == threads:
+        return float(given) / 1000
+    if threads != 1 and not all(r["cost"].get("clock") == cost.CLOCK_CPU for r in mine):
+        raise ValueError(
+            f"budget.wall_s at {threads} torch threads: the calibration records ran with "
+            "spinning OpenMP workers (their unit clock is wall time), so their CPU time is no "
+            "idle time: rerun them with OMP_WAIT_POLICY=PASSIVE (nvs-bench's default), or give "
+            f"budget.idle_reference_ms and budget.idle_reference_threads={threads} (nvs-perf "
+            f"--reference --threads {threads} on an idle machine), or use threads=1"
+        )
+    if given is not None:
+        if not waits_passively():
+            raise ValueError(
+                f"budget.wall_s at {threads} torch threads scales budget.idle_reference_ms from "
+                f"{at} thread(s) by the reference's CPU time, which spinning OpenMP workers "
+                f"inflate: unset {WAIT_ENV} (or set it to PASSIVE), or give "
+                f"budget.idle_reference_threads={threads} with its constant"
+            )
+        scale = cost.thread_scaling(at, threads, device)
+        return float(given) / 1000 * scale * at / threads
+    if not mine:
+        raise ValueError(
+            f"budget.wall_s: no ok record at {threads} torch threads on {device} carries a cost "
+            "to take the idle reference from: give budget.idle_reference_ms"
+        )
+    return float(np.median([r["cost"]["idle_reference_s"] for r in mine]))

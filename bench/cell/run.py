@@ -33,6 +33,7 @@ from nvsbench.bench.cell.resources import (
     resolve_threads,
 )
 from nvsbench.bench.cell.steps import failure_wrapper, timed
+from nvsbench.bench.cell.threads import wait_policy, waits_passively
 from nvsbench.bench.cell.train import step_flops, train_field
 from nvsbench.bench.config import catalog  # catalog: ${every:GROUP}
 from nvsbench.bench.config.entry import hydra_preflight
@@ -288,7 +289,14 @@ def train(cell: Cell, field_module, integrator, data: CellData):
         info["calibrated_from"] = calibration
     times = [t for _, t, _ in tr.curve] + [tr.train_s]
     cpu_times = [c["cpu_s"] for c in tr.curve_clocks] + [tr.cpu_s]
-    cc = cost.cell_cost(times, tr.reference, tr.calibration, torch.get_num_threads(), cpu_times)
+    cc = cost.cell_cost(
+        times,
+        tr.reference,
+        tr.calibration,
+        torch.get_num_threads(),
+        cpu_times,
+        passive=waits_passively(),
+    )
     curve: list[R.CurvePoint] = [
         {"step": step, "train_s": train_s, "psnr": value, **clocks, "ref_units": u, "idle_s": i}
         for (step, train_s, value), clocks, u, i in zip(
@@ -299,6 +307,7 @@ def train(cell: Cell, field_module, integrator, data: CellData):
         "reference": cost.REFERENCE_NAME,
         "threads": torch.get_num_threads(),
         "clock": cc.clock,
+        "omp_wait_policy": wait_policy()["omp_wait_policy"],
         "interval_s": cost.PROBE_INTERVAL_S,
         "samples": tr.reference,
         "calibration": tr.calibration,

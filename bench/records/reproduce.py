@@ -57,6 +57,7 @@ PROVENANCE_KEYS = (
     ("machine", "cpu_capability"),
     ("machine", "cpu_kernels"),
     ("machine", "torch_threads"),
+    ("machine", "omp_wait_policy"),
     ("versions", "torch"),
     ("versions", "numpy"),
     ("git", "commit"),

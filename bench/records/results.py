@@ -97,7 +97,12 @@ class Cost(TypedDict, total=False):
 
     reference: str  # the reference workload's name (bench.stats.cost.REFERENCE_NAME)
     threads: int  # torch threads the reference (and training) ran at
-    clock: str  # the unit clock: "cpu" (one thread) or "wall" (bench.stats.cost.unit_clock)
+    clock: (
+        str  # the unit clock: "cpu" (one thread, or sleeping workers) or "wall" (cost.unit_clock)
+    )
+    omp_wait_policy: (
+        str  # how idle OpenMP workers waited (bench.cell.threads): PASSIVE, ACTIVE, default
+    )
     interval_s: float  # training seconds between interleaved samples
     # [train_s, wall_s, cpu_s, train_cpu_s] per interleaved reference sample (3 in older records)
     samples: list[list[float]]
@@ -353,6 +358,8 @@ def package_versions() -> dict:
 def machine_info(device: str, cpu_kernels: str | None = None) -> dict:
     import torch
 
+    from nvsbench.bench.cell.threads import wait_policy
+
     info = {
         "device": device,
         "platform": platform.platform(),
@@ -367,6 +374,8 @@ def machine_info(device: str, cpu_kernels: str | None = None) -> dict:
         # environment variable as the process saw it
         "cpu_kernels": cpu_kernels,
         "aten_cpu_capability_env": os.environ.get("ATEN_CPU_CAPABILITY"),
+        # how idle OpenMP workers wait (bench.cell.threads): PASSIVE sleeps, the default spins
+        **wait_policy(),
     }
     if device.startswith("cuda") and torch.cuda.is_available():
         info["gpu"] = torch.cuda.get_device_name(0)

@@ -70,6 +70,9 @@ def provenance(records: list[dict]) -> str:
     modes = sorted(
         {m for r in records if (m := (r.get("machine") or {}).get("cpu_kernels")) is not None}
     )
+    waits = sorted(
+        {w for r in records if (w := (r.get("machine") or {}).get("omp_wait_policy")) is not None}
+    )
     protos = sorted(
         {(r.get("protocol") or {}).get("name", "?") for r in records if r["status"] == STATUS_OK}
     )
@@ -91,7 +94,8 @@ def provenance(records: list[dict]) -> str:
         f"- device: {', '.join(devices)}; processor: {', '.join(procs)}; torch threads: "
         f"{', '.join(threads)}"
         + (f"; torch CPU kernels: {', '.join(caps)}" if caps else "")
-        + (f" (cpu_kernels={', '.join(modes)})" if modes else ""),
+        + (f" (cpu_kernels={', '.join(modes)})" if modes else "")
+        + (f"; OpenMP wait policy: {', '.join(waits)}" if waits else ""),
         "- versions: " + ", ".join(f"{k} {val}" for k, val in v.items() if val),
         "- datasets (scene, sha256 of its files): " + ", ".join(datasets),
     ]

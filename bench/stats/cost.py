@@ -5,11 +5,13 @@ workload* (a matmul and a gather / scatter on fixed inputs, a few ms) is timed i
 training, off the training clock; a stretch of training that took ``dt`` seconds while the
 reference took ``r`` seconds costs ``dt / r`` *reference units*. Load that slows the step and the
 reference alike cancels in the ratio; a slower step does not. The clock both are read on is the
-cell's *unit clock*: process CPU time at one torch thread (time-slicing with other processes
-stretches wall time, not CPU time, and what slows the CPU itself slows both), wall time at more
-(OpenMP threads spin-waiting at barriers count as CPU time). *Idle seconds* = reference units ×
-the reference's time on an idle machine, a figure in seconds comparable across cells and loads
-(docs/design.md §10).
+cell's *unit clock*: process CPU time (time-slicing with other processes stretches wall time, not
+CPU time, and what slows the CPU itself slows both) at one torch thread, and at more when idle
+OpenMP workers sleep (``OMP_WAIT_POLICY=PASSIVE``, :mod:`nvsbench.bench.cell.threads`); wall
+time at more threads under the default policy, where workers spinning at barriers count as CPU
+time.
+*Idle seconds* = reference units × the reference's time on an idle machine, a figure in seconds
+comparable across cells and loads (docs/design.md §10).
 
 Everything below :class:`ReferenceProbe` is a pure function on timings, so a record's raw
 reference samples are enough to recompute (or re-model) its costs.
@@ -100,6 +102,28 @@ def reference_timing(device: str | torch.device = "cpu", n: int = 60) -> dict:
     }
 
 
+def thread_scaling(at: int, threads: int, device: str | torch.device = "cpu", n: int = 15) -> float:
+    """The reference's CPU seconds at ``threads`` torch threads over its CPU seconds at ``at``,
+    medians of ``n`` samples each, taken alternately in this process (the thread count restored
+    after). With sleeping workers CPU time is work, which time-slicing does not stretch, so the
+    ratio holds on a busy machine; it carries a constant measured at ``at`` threads on an idle
+    machine to ``threads`` (:func:`nvsbench.bench.budget.idle_reference_seconds`)."""
+    before = torch.get_num_threads()
+    cpu = {at: [], threads: []}
+    try:
+        probes = {}
+        for k in cpu:
+            torch.set_num_threads(k)
+            probes[k] = ReferenceProbe(device)
+        for _ in range(n):
+            for k, probe in probes.items():
+                torch.set_num_threads(k)
+                cpu[k].append(probe.sample()[1])
+    finally:
+        torch.set_num_threads(before)
+    return float(np.median(cpu[threads]) / np.median(cpu[at]))
+
+
 def load_average() -> float | None:
     """The 1-minute load average (None where the OS has none)."""
     try:
@@ -139,11 +163,13 @@ def local_reference(samples_r, half_window: int = HALF_WINDOW) -> np.ndarray:
     return _window_median(r, idx, count)
 
 
-def unit_clock(samples: list[list[float]], threads: int) -> str:
-    """The clock a run's reference units are read on: CPU time at one torch thread when every
-    sample carries the training CPU clock's position (its 4th column; older records have 3)
-    and a CPU time > 0, else wall time."""
-    if threads == 1 and samples and all(len(s) >= 4 and s[2] > 0 for s in samples):
+def unit_clock(samples: list[list[float]], threads: int, passive: bool = False) -> str:
+    """The clock a run's reference units are read on: CPU time at one torch thread, or at any
+    thread count when idle workers sleep (``passive``: spinning would count as CPU time),
+    provided every sample carries the training CPU clock's position (its 4th column; older
+    records have 3) and a CPU time > 0; else wall time."""
+    cpu_ok = samples and all(len(s) >= 4 and s[2] > 0 for s in samples)
+    if cpu_ok and (threads == 1 or passive):
         return CLOCK_CPU
     return CLOCK_WALL
 
@@ -225,16 +251,17 @@ def cell_cost(
     calibration: list[list[float]],
     threads: int = 1,
     cpu_times=None,
+    passive: bool = False,
 ) -> CellCost:
     """Reference units and idle seconds at ``times`` (training wall seconds) from a run's raw
     reference samples (``[train_s, wall_s, cpu_s, train_cpu_s]`` rows) and its calibration
     samples (``[wall_s, cpu_s]``, taken before training; they join the idle estimate, never the
     local unit), the reference having run at ``threads`` torch threads. With ``cpu_times`` (the
-    training CPU seconds at the same points) and one thread, the units are read on the CPU
-    clock (:func:`unit_clock`)."""
+    training CPU seconds at the same points) and one thread, or more with sleeping workers
+    (``passive``), the units are read on the CPU clock (:func:`unit_clock`)."""
     if not samples:
         raise ValueError("no interleaved reference samples")
-    clock = unit_clock(samples, threads) if cpu_times is not None else CLOCK_WALL
+    clock = unit_clock(samples, threads, passive) if cpu_times is not None else CLOCK_WALL
     positions, ref = unit_series(samples, clock)
     units = ref_units_at(cpu_times if clock == CLOCK_CPU else times, positions, ref)
     idle = idle_reference_s([s[2] for s in samples] + [c[1] for c in calibration], threads)

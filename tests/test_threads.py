@@ -10,8 +10,8 @@ import sys
 import pytest
 
 PROBE = (
-    "{pre}import nvsbench.bench.run, os, json; from nvsbench.bench import threads; "
-    "from nvsbench.bench.results import machine_info; m = machine_info('cpu'); "
+    "{pre}import nvsbench.bench.cell.run, os, json; from nvsbench.bench.cell import threads; "
+    "from nvsbench.bench.records.results import machine_info; m = machine_info('cpu'); "
     "print(json.dumps([os.environ.get('OMP_WAIT_POLICY'), threads.wait_policy(), "
     "m['omp_wait_policy'], threads.waits_passively()]))"
 )

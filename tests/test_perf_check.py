@@ -5,7 +5,7 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-from nvsbench.bench import catalog
+from nvsbench.bench.config import catalog
 from nvsbench.configs import CONFIG_DIR
 
 SCRIPT = Path(__file__).resolve().parent.parent / "scripts" / "perf_check.sh"

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from nvsbench.bench import report
-from nvsbench.bench.results import SCHEMA_VERSION, config_hash, write_json_atomic
+from records_helpers import PROTOCOL, record, write_record
+
+from nvsbench.bench.report import writer as report
 
 
 def make_record(
@@ -24,23 +25,9 @@ def make_record(
         "integrator": {"name": integrator, "n_color": n_color},
         "seed": seed,
     }
-    rec = {
-        "schema_version": SCHEMA_VERSION,
-        "cell": f"{field}-{integrator}-{n_color}" + (f"-s{seed}" if seed else ""),
-        "scene": "toy",
-        "field": field,
-        "integrator": integrator,
-        "budget": "smoke",
-        "seed": seed,
-        "config": config,
-        "config_hash": config_hash(config),
-        "status": "ok" if psnr is not None else "failed",
-        "timing": {"train_s": 1.0, "render_s_per_image": 0.01},
-        "git": {"commit": "0" * 40, "dirty": False},
-        "machine": {"device": "cpu"},
-        "protocol": {"name": "nvsbench-white-uint8-v1"},
-        "versions": {"torch": "x"},
-    }
+    cell = f"{field}-{integrator}-{n_color}" + (f"-s{seed}" if seed else "")
+    status = "ok" if psnr is not None else "failed"
+    rec = record(field, integrator, config, cell, seed=seed, status=status, protocol=PROTOCOL)
     if psnr is not None:
         rec["metrics"] = {"psnr": psnr, "ssim": 0.9}
         if per_view is not None:
@@ -50,9 +37,7 @@ def make_record(
         rec["error"] = error
     if curve is not None:
         rec["curve"] = curve
-    path = root / "toy" / rec["cell"] / "result.json"
-    write_json_atomic(path, rec)
-    return path
+    return write_record(root, rec)
 
 
 def test_report_tables_and_strict_mode(tmp_path):
@@ -122,7 +107,7 @@ def test_several_seeds_get_a_seed_column_and_a_mean_table(tmp_path):
 def test_perf_table_numbers_read_without_exponents():
     import pandas as pd
 
-    from nvsbench.bench.perf import perf_table
+    from nvsbench.bench.perf.cli import perf_table
 
     df = pd.DataFrame(
         {
@@ -156,7 +141,7 @@ def test_provenance_names_the_cpu_kernels_the_records_ran_on(tmp_path):
 
     import torch
 
-    from nvsbench.bench.results import machine_info
+    from nvsbench.bench.records.results import machine_info
 
     assert machine_info("cpu")["cpu_capability"] == torch.backends.cpu.get_cpu_capability()
     results = tmp_path / "results"
@@ -168,7 +153,8 @@ def test_provenance_names_the_cpu_kernels_the_records_ran_on(tmp_path):
     out = tmp_path / "p.md"
     report.main([str(results), "-o", str(out)])
     assert "; torch CPU kernels: AVX2, AVX512\n" in out.read_text()
-    # and the setting that chose them, where the records name it (bench.resources.pin_cpu_kernels)
+    # and the setting that chose them, where the records name it
+    # (bench.cell.resources.pin_cpu_kernels)
     for mode, path in zip(
         ("fast", "reproducible"), sorted(results.rglob("result.json")), strict=False
     ):

@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from nvsbench.bench.evaluate import recompute_metrics
-from nvsbench.bench.results import InvalidRecord, find_records, read_record
+from nvsbench.bench.cell.evaluate import recompute_metrics
+from nvsbench.bench.records.results import InvalidRecord, find_records, read_record
 
 # A tiny scene and cheap cells: these tests check the runner, not quality.
 TINY = [
@@ -40,7 +40,7 @@ def nvs_bench(
     tmp: Path, *overrides: str, multirun: bool = False, rc: int = 0, scene: list[str] = TINY
 ) -> subprocess.CompletedProcess:
     """Run ``nvs-bench`` on the tiny scene and check its exit status is ``rc``."""
-    cmd = [sys.executable, "-m", "nvsbench.bench.run"]
+    cmd = [sys.executable, "-m", "nvsbench.bench.cell.run"]
     if multirun:
         cmd.append("-m")
     cache = _CACHE.get("dir", tmp / "cache")
@@ -80,7 +80,7 @@ def test_multirun_writes_one_record_per_cell(sweep_dir):
 
 
 def test_record_has_its_anytime_curve_at_the_planned_checkpoints(sweep_dir):
-    from nvsbench.bench.evaluate import checkpoint_steps
+    from nvsbench.bench.cell.evaluate import checkpoint_steps
 
     for r in records(sweep_dir):
         curve = r["curve"]
@@ -93,7 +93,7 @@ def test_record_has_its_anytime_curve_at_the_planned_checkpoints(sweep_dir):
 
 
 def test_record_carries_cpu_time_load_and_the_reference_cost(sweep_dir):
-    from nvsbench.bench import cost
+    from nvsbench.bench.stats import cost
 
     for r in records(sweep_dir):
         t, c = r["timing"], r["cost"]
@@ -106,13 +106,18 @@ def test_record_carries_cpu_time_load_and_the_reference_cost(sweep_dir):
         # a sample at each checkpoint and at the end, on the training clock
         assert len(c["samples"]) >= len(r["curve"]) + 1
         assert c["samples"][-1][0] == pytest.approx(t["train_s"])
-        # the normalisation is recomputable from the raw samples
+        # the normalisation is recomputable from the raw samples, on the clock the record names
+        # (CPU time: workers sleep, nvs-bench's default OpenMP wait policy)
+        assert c["omp_wait_policy"] == r["machine"]["omp_wait_policy"] == "PASSIVE"
         again = cost.cell_cost(
             [p["train_s"] for p in r["curve"]] + [t["train_s"]],
             c["samples"],
             c["calibration"],
             c["threads"],
+            [p["cpu_s"] for p in r["curve"]] + [t["cpu_s"]],
+            passive=True,
         )
+        assert again.clock == c["clock"] == cost.CLOCK_CPU
         assert again.ref_units[-1] == pytest.approx(c["ref_units"])
         assert again.idle_s[-1] == pytest.approx(c["idle_s"])
         assert [p["ref_units"] for p in r["curve"]] == pytest.approx(again.ref_units[:-1])
@@ -123,7 +128,7 @@ def test_record_carries_cpu_time_load_and_the_reference_cost(sweep_dir):
 
 
 def test_record_names_the_dataset_files_it_trained_on(sweep_dir):
-    from nvsbench.bench.results import files_digest
+    from nvsbench.bench.records.results import files_digest
 
     metas = list(_CACHE["dir"].glob("*/nvs_meta.json"))
     assert len(metas) == 1
@@ -137,7 +142,7 @@ def test_record_names_its_cpu_kernels_and_each_dataset_file(sweep_dir):
     and the record says so; the per-file digests let a reproduction check name changed files."""
     import torch
 
-    from nvsbench.bench.results import FILE_DIGEST_CHARS
+    from nvsbench.bench.records.results import FILE_DIGEST_CHARS
 
     meta = json.loads(next(_CACHE["dir"].glob("*/nvs_meta.json")).read_text())
     wide = torch.cpu._is_avx512_supported() and torch.cpu._is_avx2_supported()
@@ -291,7 +296,7 @@ def equal_time_cell(
     cmd = [
         sys.executable,
         "-m",
-        "nvsbench.bench.run",
+        "nvsbench.bench.cell.run",
         *tiny,
         FIELD,
         f"integrator={integrator}",
@@ -309,11 +314,16 @@ def equal_time_cell(
 
 
 def busy_copy(
-    rec: dict, root: Path, slow_down: float, keep_cost: bool = True, threads: int | None = None
+    rec: dict,
+    root: Path,
+    slow_down: float,
+    keep_cost: bool = True,
+    threads: int | None = None,
+    passive: bool = False,
 ) -> None:
     """``rec`` as if its run had shared its core: every wall time (training and reference)
-    stretched by ``slow_down``, CPU times unchanged; or, without ``keep_cost``, as written
-    before the cost model."""
+    stretched by ``slow_down``, CPU times unchanged (at ``threads``, with sleeping workers if
+    ``passive``); or, without ``keep_cost``, as written before the cost model."""
     rec = json.loads(json.dumps({k: v for k, v in rec.items() if k != "_dir"}))
     rec["timing"]["train_s"] *= slow_down
     if keep_cost:
@@ -322,7 +332,7 @@ def busy_copy(
         c["calibration"] = [[w * slow_down, cpu] for w, cpu in c["calibration"]]
         c["threads"] = threads or c["threads"]
         # the record's costs as that run would have computed them from its own samples
-        from nvsbench.bench import cost
+        from nvsbench.bench.stats import cost
 
         cc = cost.cell_cost(
             [rec["timing"]["train_s"]],
@@ -330,8 +340,10 @@ def busy_copy(
             c["calibration"],
             c["threads"],
             [rec["timing"]["cpu_s"]],
+            passive=passive,
         )
         c["ref_units"], c["idle_reference_s"] = cc.ref_units[-1], cc.idle_reference_s
+        c["clock"] = cc.clock
     else:
         del rec["cost"]
     path = root / rec["scene"] / rec["cell"] / "result.json"
@@ -340,7 +352,7 @@ def busy_copy(
 
 
 def test_equal_wall_time_budget_scales_steps_from_the_reference_cost(tmp_path):
-    from nvsbench.bench import cost
+    from nvsbench.bench.stats import cost
 
     ref_dir = tmp_path / "ref"
     nvs_bench(ref_dir, FIELD, "integrator=quadrature", "threads=1")
@@ -378,12 +390,23 @@ def test_equal_wall_time_budget_scales_steps_from_the_reference_cost(tmp_path):
     assert proc.returncode == 0 and "warning: budget.wall_s" in proc.stderr, proc.stderr[-3000:]
     (rec_old,) = records(tmp_path / "wall_old")
     assert rec_old["train"]["steps"] == max(1, round(15 * wall_s / ref["timing"]["train_s"]))
-    # a reference at 2 threads: its CPU time per thread is no idle time, so the idle constant
-    # must be given; the error names it, and with it the steps follow
+    # a reference at 2 threads whose workers spun: its CPU time per thread is no idle time, so
+    # the idle constant must be given for 2 threads; the error names it, and with it the steps
+    # follow
     two = tmp_path / "two" / "results"
     busy_copy(ref, two, 1.0, threads=2)
     proc = equal_time_cell(two, tmp_path / "wall_two", "quadrature", wall_s)
     assert proc.returncode == 1 and "idle_reference_threads=2" in proc.stderr, proc.stderr[-3000:]
+    assert "OMP_WAIT_POLICY=PASSIVE" in proc.stderr
+    # ... whose workers slept: the one-thread constant carries over, scaled by the reference's
+    # CPU time at 2 threads over at 1 (measured as the cell starts), per thread
+    slept = tmp_path / "slept" / "results"
+    busy_copy(ref, slept, 1.0, threads=2, passive=True)
+    proc = equal_time_cell(slept, tmp_path / "wall_slept", "quadrature", wall_s)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    (rec_slept,) = records(tmp_path / "wall_slept")
+    idle_two = rec_slept["train"]["calibrated_from"]["idle_reference_s"]
+    assert 0.007 * 0.9 / 2 < idle_two < 0.007 * 2.5 / 2  # per thread; 2 threads cost some CPU
     given = ["budget.idle_reference_ms=5", "budget.idle_reference_threads=2"]
     proc = equal_time_cell(two, tmp_path / "wall_two_given", "quadrature", wall_s, *given)
     assert proc.returncode == 0, proc.stderr[-3000:]
@@ -430,7 +453,7 @@ def test_a_failing_single_cell_exits_1_with_one_error_line_and_a_fixed_rerun_suc
 
 
 def test_git_info_records_a_commit_only_for_a_checkout_of_this_folder(tmp_path):
-    from nvsbench.bench.results import git_info
+    from nvsbench.bench.records.results import git_info
 
     subprocess.run(["git", "init", "-q", str(tmp_path)], check=True)
     env = {**os.environ, "GIT_AUTHOR_NAME": "t", "GIT_AUTHOR_EMAIL": "t@t"}

@@ -151,3 +151,27 @@ def test_an_unknown_revision_is_one_line_and_exit_2(tmp_path, capsys):
     )
     err = capsys.readouterr().err
     assert rc == 2 and "--ab 'no-such-rev-xyz'" in err and len(err.strip().splitlines()) == 1
+
+
+def test_ab_env_gives_revs_side_its_variables_and_refuses_a_malformed_pair(
+    monkeypatch, tmp_path, capsys
+):
+    assert perf_ab.ab_environment(["OMP_WAIT_POLICY=ACTIVE", "A=x=y", "EMPTY="]) == {
+        "OMP_WAIT_POLICY": "ACTIVE",
+        "A": "x=y",
+        "EMPTY": "",
+    }
+    with pytest.raises(ValueError, match="KEY=VALUE"):
+        perf_ab.ab_environment(["NOEQUALS"])
+    seen = {}
+    monkeypatch.setattr(perf_ab, "run_ab", lambda a, device: seen.update(vars(a)) or 0)
+    common = ["--fields", "dvgo", "--cache-dir", str(tmp_path), "-o", str(tmp_path)]
+    assert perf.main(["--ab", "HEAD", "--ab-env", "OMP_WAIT_POLICY=ACTIVE", *common]) == 0
+    assert seen["ab_env"] == ["OMP_WAIT_POLICY=ACTIVE"]
+    for bad, says in (
+        (["--ab", "HEAD", "--ab-env", "=x"], "KEY=VALUE"),
+        (["--ab-env", "K=V"], "--ab only"),
+    ):
+        rc = perf.main([*bad, *common])
+        err = capsys.readouterr().err
+        assert rc == 2 and says in err and len(err.strip().splitlines()) == 1, err

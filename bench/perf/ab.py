@@ -212,6 +212,19 @@ def ab_line(cell: str, wall: dict, units: dict | None, ms: tuple[float, float]) 
     )
 
 
+def ab_environment(pairs: list[str]) -> dict[str, str]:
+    """``--ab-env KEY=VALUE`` pairs as the environment REV's side adds to this one (the same code
+    under another setting: ``--ab HEAD --ab-env OMP_WAIT_POLICY=ACTIVE``); ValueError naming a
+    pair without ``=`` or with an empty key."""
+    out = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or not key:
+            raise ValueError(f"--ab-env {pair!r}: give KEY=VALUE, e.g. OMP_WAIT_POLICY=ACTIVE")
+        out[key] = value
+    return out
+
+
 def ab_cells(fields: list[str], integrators: list[str], overrides=()) -> list[tuple]:
     """Every field × integrator given, as ``(field, integrator, why not)``: ``why not`` None
     for a cell to time, else the reason the pair cannot run (a capability the field lacks).
@@ -244,6 +257,7 @@ def _time_cell(a, field: str, integ: str, path: Path, threads: int, device, prob
     argv = [str(threads), field, integ, a.scene, str(a.cache_dir), device, str(a.steps), *a.set]
     env = dict(os.environ, OMP_NUM_THREADS=str(threads))
     env_rev = dict(env, PYTHONPATH=os.pathsep.join([str(path), env.get("PYTHONPATH", "")]))
+    env_rev.update(ab_environment(getattr(a, "ab_env", None) or []))
     sides = [Side("working tree", argv, env), Side(a.ab, argv, env_rev)]
     try:
         for s in sides:

@@ -20,7 +20,7 @@ from hydra import compose, initialize_config_dir
 from nvsbench.bench.cell.data import rays_from_images
 from nvsbench.bench.cell.resources import resolve_device
 from nvsbench.bench.config import catalog
-from nvsbench.bench.perf.ab import AB_ROUNDS
+from nvsbench.bench.perf.ab import AB_ROUNDS, ab_environment
 from nvsbench.bench.perf.cells import (
     MATMUL_N,
     compose_cell,
@@ -184,6 +184,14 @@ def main(argv=None) -> int:
         "ratio working tree / REV of the step's wall seconds with its 95%% CI and the "
         "verdict (slower / faster / cannot tell), the ratio in reference units beside it "
         "(bench/perf/ab.py)",
+    )
+    ap.add_argument(
+        "--ab-env",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="with --ab: an environment variable REV's side runs with (repeatable), e.g. "
+        "--ab HEAD --ab-env OMP_WAIT_POLICY=ACTIVE times one policy against the other",
     )
     ap.add_argument("--device", default="auto")
     ap.add_argument("--threads", type=int, default=None)
@@ -362,6 +370,12 @@ def _arguments_ok(a) -> bool:
             S.choice(*integrators, note="one of --integrators").check("--baseline", a.baseline)
         S.writable_dir("--cache-dir", a.cache_dir)
         S.writable_dir("--out", a.out)
+        if a.ab_env and not a.ab:
+            raise S.ConfigError("--ab-env", a.ab_env[0], "applies to --ab only: add --ab REV")
+        try:
+            ab_environment(a.ab_env)
+        except ValueError as e:
+            raise S.ConfigError("--ab-env", a.ab_env, str(e).split(": ", 1)[1]) from None
         # Each field with the first integrator, and the first field with each integrator.
         pairs = [(f, integrators[0]) for f in fields] + [(fields[0], i) for i in integrators[1:]]
         with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):

@@ -168,7 +168,7 @@ INTEGRATOR = {
         1, null=True, note="colour evaluations per ray; null: no fixed budget (a rasteriser)"
     ),
     "impl": mapping(note="the integrator's _target_ and constructor keys"),
-    "backend": choice("torch", "gsplat", required=False, note="splat's rasteriser"),
+    "backend": choice("numba", "torch", "gsplat", required=False, note="splat's rasteriser"),
 }
 
 

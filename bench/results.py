@@ -123,7 +123,7 @@ class Timing(TypedDict, total=False):
     load_start: float | None  # 1-minute load average when training started / ended
     load_end: float | None
     curve_eval_s: float  # the anytime curve's checkpoint evaluations
-    compile_s: float  # torch.compile before the training clock starts (compile=true), not train_s
+    compile_s: float  # torch.compile (compile=true) and compiled integrator kernels, not train_s
     eval_s: float
     render_s_per_image: float
     total_s: float

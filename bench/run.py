@@ -70,7 +70,7 @@ def identity_config(cfg: DictConfig, device: str) -> dict:
         conf.pop(k, None)
     conf["field"].pop("steps", None)
     conf["field"].pop("sweep_with", None)  # which sweeps run the field, not what it measures
-    if conf["integrator"].get("backend") == "torch":  # splat's default keeps its earlier hash
+    if conf["integrator"].get("backend") == "torch":  # splat's torch route: its earlier hash
         conf["integrator"].pop("backend")
         conf["integrator"]["impl"].pop("backend", None)
     if not conf.get("compile"):  # eager cells keep the hash they had before the key existed

@@ -54,7 +54,8 @@ class TrainResult:
     density_evals_per_ray: float = 0.0
     color_evals_per_ray: float = 0.0
     stopped_by_time: bool = False
-    compile_s: float = 0.0  # torch.compile before the clock starts (bench.compile), not train_s
+    # torch.compile (bench.compile) and an integrator's kernels (prepare) before the clock starts
+    compile_s: float = 0.0
     # (step, train_s, value) at each checkpoint; train_s excludes all checkpoint time
     curve: list[tuple[int, float, float]] = field(default_factory=list)
     checkpoint_s: float = 0.0  # wall seconds spent in checkpoint evaluation (not in train_s)
@@ -269,6 +270,9 @@ def train_field(
         loss_fn=step_loss,
         enabled=compile,
     )
+    # an integrator's compiled kernels (splat's numba backend): compiled or loaded now, timed
+    # with compile_s, not train_s
+    compile_s += integrator.prepare()
     gen = torch.Generator().manual_seed(seed)
     opt = make_optimizer(field_module, lr)
     result = TrainResult(compile_s=compile_s, rays_per_step=rays_per_step)

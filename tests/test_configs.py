@@ -97,18 +97,25 @@ def test_experiment_config_composes(experiment):
                 assert choice in names(group), f"{experiment}: unknown {group} {choice!r}"
 
 
-def test_sweep_rule_and_default_backend_stay_out_of_the_cell_identity():
-    """Which sweeps run a pair (sweep_with, restrict_pairs) and splat's default rasteriser are
-    not what a cell measures: the identity (and hash) is the one they had before those keys
-    existed; another backend is part of it."""
+def test_sweep_rule_and_torch_backend_stay_out_of_the_cell_identity():
+    """Which sweeps run a pair (sweep_with, restrict_pairs) and splat's torch route (its
+    rasteriser before the key existed) are not what a cell measures: the identity (and hash) is
+    the one they had before those keys existed; another backend, the default numba one
+    included (it rounds differently), is part of it."""
     from nvsbench.bench.run import identity_config
 
-    cfg = compose_bench("experiment=quick", "field=gaussians", "integrator=splat")
+    cfg = compose_bench(
+        "experiment=quick", "field=gaussians", "integrator=splat", "integrator.backend=torch"
+    )
     assert cfg.restrict_pairs is True and list(cfg.field.sweep_with) == ["splat"]
     ident = identity_config(cfg, "cpu")
     assert "restrict_pairs" not in ident and "sweep_with" not in ident["field"]
     assert "backend" not in ident["integrator"] and "backend" not in ident["integrator"]["impl"]
-    other = identity_config(
-        compose_bench("field=gaussians", "integrator=splat", "integrator.backend=gsplat"), "cpu"
-    )
-    assert other["integrator"]["backend"] == other["integrator"]["impl"]["backend"] == "gsplat"
+    for backend in ("gsplat", "numba"):
+        other = identity_config(
+            compose_bench("field=gaussians", "integrator=splat", f"integrator.backend={backend}"),
+            "cpu",
+        )
+        assert other["integrator"]["backend"] == other["integrator"]["impl"]["backend"] == backend
+    default = compose_bench("field=gaussians", "integrator=splat")
+    assert default.integrator.backend == "numba"

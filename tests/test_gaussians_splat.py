@@ -116,11 +116,12 @@ def grads(field, loss) -> list[torch.Tensor]:
 # --- the rasteriser against the per-pixel reference ---
 
 
+@pytest.mark.parametrize("backend", ["torch", "numba"])
 @pytest.mark.parametrize("tile", [16, 4, 5])
-def test_tiled_render_and_gradients_equal_per_pixel_reference(tile):
+def test_tiled_render_and_gradients_equal_per_pixel_reference(tile, backend):
     field = random_field(12)
     cam = camera(16, 12)  # not square, 5 does not divide it: partial tiles
-    out = S.Splat(tile=tile).render_image(field, cam, train=False)
+    out = S.Splat(tile=tile, backend=backend).render_image(field, cam, train=False)
     rgb, opacity, depth, pairs = reference_render(field, cam)
     assert pairs > 100  # the Gaussians overlap: compositing order matters
     torch.testing.assert_close(out.rgb, rgb, rtol=0, atol=1e-5)
@@ -134,10 +135,11 @@ def test_tiled_render_and_gradients_equal_per_pixel_reference(tile):
         torch.testing.assert_close(a, b, rtol=1e-6, atol=1e-8)
 
 
-def test_render_in_float32_matches_reference_to_1e5():
+@pytest.mark.parametrize("backend", ["torch", "numba"])
+def test_render_in_float32_matches_reference_to_1e5(backend):
     field = random_field(12, seed=3, dtype=torch.float32)
     cam = camera(12, 12, dtype=torch.float32)
-    out = S.Splat(tile=16).render_image(field, cam, train=False)
+    out = S.Splat(tile=16, backend=backend).render_image(field, cam, train=False)
     rgb, opacity, _, _ = reference_render(field, cam)
     torch.testing.assert_close(out.rgb, rgb, rtol=0, atol=1e-5)
     torch.testing.assert_close(out.opacity, opacity, rtol=0, atol=1e-5)
@@ -165,10 +167,11 @@ class FixedGaussians:
         pass
 
 
-def test_gradcheck_float64_few_gaussians():
+@pytest.mark.parametrize("backend", ["torch", "numba"])
+def test_gradcheck_float64_few_gaussians(backend):
     base = random_field(3, seed=5)
     cam = camera(8, 8, eye=(0.0, -2.0, 0.3))
-    splat = S.Splat(tile=4)
+    splat = S.Splat(tile=4, backend=backend)
 
     def render(*params):
         out = splat.render_image(FixedGaussians(*params), cam, train=False)

@@ -15,7 +15,7 @@ from nvsbench.scenes.cameras import look_at
 
 
 def test_backend_is_checked_and_says_what_it_needs():
-    with pytest.raises(ValueError, match="backend must be one of torch, gsplat"):
+    with pytest.raises(ValueError, match="backend must be one of numba, torch, gsplat"):
         S.Splat(backend="cuda")
     why = gsplat_available()
     if why is None:
@@ -32,7 +32,7 @@ def test_gsplat_agrees_with_the_torch_rasteriser_on_random_gaussians():
     eye = np.array([0.4, -3.0, 0.3])
     cam = Camera(torch.tensor(look_at(eye), dtype=torch.float32), 48.0, 40, 32)
     with torch.no_grad():
-        ours = S.Splat(tile=4).render_image(field, cam, train=False)
+        ours = S.Splat(tile=4, backend="torch").render_image(field, cam, train=False)
         field_gpu = field.to("cuda")
         cam_gpu = Camera(cam.c2w.cuda(), cam.focal, cam.width, cam.height)
         theirs = S.Splat(backend="gsplat").render_image(field_gpu, cam_gpu, train=False)

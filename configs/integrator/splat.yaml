@@ -3,11 +3,13 @@
 # skipped, stop at T < 1e-4).
 # Draws whole images from a camera, so it pairs only with fields of Gaussians (SplatGaussians)
 # and trains on whole views. No fixed per-ray budget: Gaussians composited per pixel are
-# recorded as the evaluation counts. backend=gsplat: the gsplat package's CUDA rasteriser instead
-# (an optional extra, on a GPU where it is installed; methods/integrators/splat_gsplat.py).
+# recorded as the evaluation counts. backend: numba (the default) is this rasteriser compiled for
+# the CPU (methods/integrators/splat_numba.py; the same image and gradients to float rounding);
+# torch is the reference route in torch ops (methods/integrators/splat.py); gsplat the gsplat
+# package's CUDA rasteriser (an optional extra, on a GPU where it is installed).
 name: splat
 n_color: null
-backend: torch
+backend: numba
 impl:
   _target_: nvsbench.methods.integrators.splat.Splat
   tile: 4

@@ -67,6 +67,11 @@ class Integrator:
         ray integrator needs point queries (``density`` / ``forward``)."""
         return [] if answers_point_queries(field) else [POINT_QUERIES]
 
+    def prepare(self) -> float:
+        """Compile what the integrator compiles (its kernels), called before a training clock
+        starts; returns the seconds it took. Default: nothing to compile, 0."""
+        return 0.0
+
     def render(
         self,
         field,

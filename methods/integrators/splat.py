@@ -335,8 +335,9 @@ def ray_distance_scale(camera: Camera, dtype=torch.float32, device=None) -> Tens
     return torch.sqrt(1.0 + u * u + v * v)
 
 
-# Rasterisers: this module's (the reference) and the gsplat package's CUDA one.
-BACKENDS = ("torch", "gsplat")
+# Rasterisers: the compiled CPU one (methods/integrators/splat_numba.py, the default), this
+# module's (the reference) and the gsplat package's CUDA one.
+BACKENDS = ("numba", "torch", "gsplat")
 
 
 class Splat(ImageIntegrator):
@@ -347,8 +348,10 @@ class Splat(ImageIntegrator):
         tile: tile side in pixels (the paper's 16).
         near: view depth below which Gaussians are culled.
         dilation: px² added to the screen-space covariance (the paper's 0.3).
-        backend: ``torch`` (this module, the reference) or ``gsplat`` (its CUDA rasteriser,
-            :mod:`methods.integrators.splat_gsplat`; where CUDA and the package are present).
+        backend: ``numba`` (the same rasteriser compiled for the CPU,
+            :mod:`methods.integrators.splat_numba`), ``torch`` (this module, the reference) or
+            ``gsplat`` (its CUDA rasteriser, :mod:`methods.integrators.splat_gsplat`; where CUDA
+            and the package are present).
     """
 
     name = "splat"
@@ -358,12 +361,18 @@ class Splat(ImageIntegrator):
         tile: int = 16,
         near: float = NEAR,
         dilation: float = DILATION,
-        backend: str = "torch",
+        backend: str = "numba",
     ):
         if backend not in BACKENDS:
             raise ValueError(
                 f"splat: backend must be one of {', '.join(BACKENDS)}, got {backend!r}"
             )
+        if backend == "numba":
+            from nvsbench.methods.integrators.splat_numba import numba_missing
+
+            why = numba_missing()
+            if why is not None:
+                raise ValueError(why)
         if tile < 1:
             raise ValueError(f"splat: tile must be >= 1 pixel, got {tile}")
         if not near > 0:
@@ -376,6 +385,15 @@ class Splat(ImageIntegrator):
     def missing_capabilities(self, field) -> list[str]:
         return [] if has_capability(field, SplatGaussians) else [SplatGaussians.__name__]
 
+    def prepare(self) -> float:
+        """Compile (or load from the disk cache) the ``numba`` backend's kernels now, before a
+        training clock starts; returns the seconds (0 for the other backends)."""
+        if self.backend != "numba":
+            return 0.0
+        from nvsbench.methods.integrators.splat_numba import warm_up
+
+        return warm_up()
+
     def render_image(self, field, camera: Camera, *, train: bool, generator=None) -> RenderOut:
         if not has_capability(field, SplatGaussians):
             raise CapabilityError(
@@ -383,8 +401,8 @@ class Splat(ImageIntegrator):
             )
         g: Splats = field.splats(camera.center)
         cam = Camera(camera.c2w.to(g.means), camera.focal, camera.width, camera.height)
-        if self.backend == "gsplat":
-            return self._render_gsplat(field, g, cam, train)
+        if self.backend != "torch":
+            return self._render_compiled(field, g, cam, train)
         proj = project_gaussians(
             g.means,
             g.covariances,
@@ -412,12 +430,20 @@ class Splat(ImageIntegrator):
             extras={"n_gaussians": int(g.means.shape[0]), "drawn": int((proj.radii > 0).sum())},
         )
 
-    def _render_gsplat(self, field, g: Splats, cam: Camera, train: bool) -> RenderOut:
-        from nvsbench.methods.integrators.splat_gsplat import rasterize
+    def _render_compiled(self, field, g: Splats, cam: Camera, train: bool) -> RenderOut:
+        """The ``numba`` or ``gsplat`` backend: the same outputs from their kernels."""
+        if self.backend == "numba":
+            from nvsbench.methods.integrators.splat_numba import rasterize
 
-        rgb, opacity, z, means2d, radii, evals = rasterize(
-            g, cam, near=self.near, dilation=self.dilation
-        )
+            rgb, opacity, z, means2d, radii, evals = rasterize(
+                g, cam, tile=self.tile, near=self.near, dilation=self.dilation
+            )
+        else:
+            from nvsbench.methods.integrators.splat_gsplat import rasterize
+
+            rgb, opacity, z, means2d, radii, evals = rasterize(
+                g, cam, near=self.near, dilation=self.dilation
+            )
         if train and means2d.requires_grad:
             means2d.retain_grad()
             field.observe_projection(means2d, radii, (cam.width, cam.height))

@@ -257,3 +257,55 @@ def test_floor_of_one_pixel_matches_closed_form():
     q = 0.5 * (a * d[0] ** 2 + 2 * b * d[0] * d[1] + c * d[1] ** 2)
     alpha = 0.6 * torch.exp(-q)
     torch.testing.assert_close(out.opacity[4 * 8 + 4], alpha.detach(), rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("degree", [0, 1, 2, 3])
+def test_compiled_covariance_and_colour_equal_the_fields(degree):
+    field = scene(n=40, seed=degree, sh_degree=3)
+    field.active_sh_degree = degree
+    with torch.no_grad():
+        field.sh_dc.mul_(3.0)  # some colours clamped at 0 or 1
+    centre = torch.tensor([0.3, -3.0, 0.4])
+    ref = field.splats(centre)
+    new = N.gaussians_splats(field.splat_parameters(), centre)
+    torch.testing.assert_close(new.covariances, ref.covariances, rtol=1e-5, atol=1e-7)
+    torch.testing.assert_close(new.colors, ref.colors, rtol=0, atol=1e-6)
+    clamped = (ref.colors == 0) | (ref.colors == 1)
+    assert clamped.any() and not clamped.all()
+    g = torch.Generator().manual_seed(0)
+    w_cov, w_col = torch.randn(40, 3, 3, generator=g), torch.randn(40, 3, generator=g)
+    params = [field.means, field.log_scales, field.quats, field.sh_dc, field.sh_rest]
+    a = torch.autograd.grad((new.covariances, new.colors), params, (w_cov, w_col))
+    b = torch.autograd.grad(
+        (ref.covariances, ref.colors), params, (w_cov, w_col), allow_unused=True
+    )
+    for name, x, y, p in zip(
+        ("means", "log_scales", "quats", "sh_dc", "sh_rest"), a, b, params, strict=True
+    ):
+        if y is None:  # degree 0: the colour does not depend on the direction
+            assert name == "means" and degree == 0
+            y = torch.zeros_like(p)
+        if name == "means" and degree == 0:
+            assert torch.equal(x, y)
+            continue
+        assert_relative(x, y, 1e-5, name)
+
+
+def test_gradcheck_float64_covariance_and_colour():
+    g = torch.Generator().manual_seed(3)
+    n = 3
+    inputs = (
+        torch.randn(n, 3, generator=g, dtype=torch.float64),
+        -1.0 + 0.3 * torch.randn(n, 3, generator=g, dtype=torch.float64),
+        torch.randn(n, 4, generator=g, dtype=torch.float64),
+        0.3 * torch.randn(n, 3, 1, generator=g, dtype=torch.float64),
+        0.3 * torch.randn(n, 3, 15, generator=g, dtype=torch.float64),
+    )
+    inputs = tuple(t.requires_grad_() for t in inputs)
+    centre = np.array([0.2, -3.0, 0.5])
+    for degree in (1, 3):
+
+        def fn(*args, degree=degree):
+            return N.GaussiansFunction.apply(*args, degree, centre)
+
+        assert torch.autograd.gradcheck(fn, inputs, eps=1e-6, atol=1e-6, rtol=1e-5)

@@ -282,6 +282,37 @@ class SplatGaussians(Protocol):
     def observe_projection(self, means2d: Tensor, radii: Tensor, image_size) -> None: ...
 
 
+@dataclass
+class SplatParams:
+    """The parameters behind :meth:`SplatGaussians.splats` of a 3D Gaussian splatting field,
+    for a rasteriser that evaluates covariance and colour in its own kernels (the ``splat``
+    integrator's ``numba`` backend): ``Σ = R S Sᵀ Rᵀ`` with ``R`` from the normalised
+    quaternion, ``S = diag(exp log_scales)``; colour = clamp(SH(d) + 0.5, 0, 1) at degree
+    ``sh_degree``, ``d`` the unit direction from the camera centre to the mean.
+
+    Attributes:
+        means: ``[n, 3]``; log_scales: ``[n, 3]``; quats: ``[n, 4]`` ``(w, x, y, z)``;
+        opacities: ``[n]``; sh_dc: ``[n, 3, 1]``; sh_rest: ``[n, 3, K - 1]`` (at least the
+        active degree's); sh_degree: the active SH degree.
+    """
+
+    means: Tensor
+    log_scales: Tensor
+    quats: Tensor
+    opacities: Tensor
+    sh_dc: Tensor
+    sh_rest: Tensor
+    sh_degree: int
+
+
+@runtime_checkable
+class SplatParameters(Protocol):
+    """Optional, beside :class:`SplatGaussians`: ``splat_parameters() -> SplatParams``, the same
+    Gaussians as ``splats`` gives, before covariance and colour are evaluated."""
+
+    def splat_parameters(self) -> SplatParams: ...
+
+
 POINT_QUERIES = "PointQueries"
 
 
@@ -309,6 +340,8 @@ __all__ = [
     "Field",
     "RayOpticalDepth",
     "SplatGaussians",
+    "SplatParameters",
+    "SplatParams",
     "Splats",
     "answers_point_queries",
     "check_points",

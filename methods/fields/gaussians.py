@@ -49,7 +49,7 @@ import torch
 from torch import Tensor, nn
 
 from nvsbench.methods.encodings.sh import sh_basis, sh_dim
-from nvsbench.methods.fields.base import Field, Splats, flat_points
+from nvsbench.methods.fields.base import Field, SplatParams, Splats, flat_points
 from nvsbench.methods.fields.gaussian_density import (
     GaussianParams,
     GaussianRayOpticalDepth,
@@ -286,6 +286,17 @@ class GaussianField(Field):
 
     def splats(self, camera_center: Tensor) -> Splats:
         return Splats(self.means, self.covariances(), self.opacities, self.colors(camera_center))
+
+    def splat_parameters(self) -> SplatParams:
+        return SplatParams(
+            self.means,
+            self.log_scales,
+            self.quats,
+            self.opacities,
+            self.sh_dc,
+            self.sh_rest,
+            self.active_sh_degree,
+        )
 
     def observe_projection(self, means2d: Tensor, radii: Tensor, image_size) -> None:
         self._observed = (means2d, radii.detach(), tuple(int(v) for v in image_size))

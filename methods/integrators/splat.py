@@ -35,7 +35,13 @@ import torch
 from torch import Tensor
 
 from nvsbench.methods.camera import Camera
-from nvsbench.methods.fields.base import CapabilityError, SplatGaussians, Splats, has_capability
+from nvsbench.methods.fields.base import (
+    CapabilityError,
+    SplatGaussians,
+    SplatParameters,
+    Splats,
+    has_capability,
+)
 from nvsbench.methods.integrators.base import ImageIntegrator, RenderOut
 
 ALPHA_MAX = 0.99  # α clamp
@@ -399,7 +405,7 @@ class Splat(ImageIntegrator):
             raise CapabilityError(
                 field, self.name, "SplatGaussians (a set of 3D Gaussians to rasterise)"
             )
-        g: Splats = field.splats(camera.center)
+        g: Splats = self._splats(field, camera)
         cam = Camera(camera.c2w.to(g.means), camera.focal, camera.width, camera.height)
         if self.backend != "torch":
             return self._render_compiled(field, g, cam, train)
@@ -429,6 +435,17 @@ class Splat(ImageIntegrator):
             n_rays=n,
             extras={"n_gaussians": int(g.means.shape[0]), "drawn": int((proj.radii > 0).sum())},
         )
+
+    def _splats(self, field, camera: Camera) -> Splats:
+        """The field's Gaussians for ``camera``; the ``numba`` backend evaluates covariance and
+        colour in its own kernels where the field gives its raw parameters."""
+        if self.backend == "numba" and has_capability(field, SplatParameters):
+            from nvsbench.methods.integrators.splat_numba import gaussians_splats
+
+            p = field.splat_parameters()
+            if p.means.device.type == "cpu":
+                return gaussians_splats(p, camera.center)
+        return field.splats(camera.center)
 
     def _render_compiled(self, field, g: Splats, cam: Camera, train: bool) -> RenderOut:
         """The ``numba`` or ``gsplat`` backend: the same outputs from their kernels."""

@@ -10,6 +10,7 @@ float32 kernel stays float32 and a float64 one promotes them).
 * :func:`bin_tiles`: the depth sort (a stable argsort) and a counting sort by tile, which keeps
   the depth order within a tile; also the (tile, Gaussian) pairs of each Gaussian, in tile
   order, for the reduction of the backward.
+* :func:`pack_gaussians`: what compositing reads of a Gaussian, one row each.
 * :func:`composite_forward`: per tile (in parallel), per pixel, the tile's list front to back;
   per pixel only the final transmittance and the number of list entries up to the last one
   composited are kept.
@@ -241,28 +242,27 @@ def bin_tiles(means2d, reach, depths, tile_f, tiles_x, tiles_y):
 
 
 @njit(parallel=True, **JIT)
-def gather_pairs(ids, means2d, conics, opac, colors, depths):
-    """``[pairs, ENTRY]``: each list entry's Gaussian (:data:`ENTRY`'s layout), contiguous per
-    tile."""
-    m = ids.shape[0]
-    out = np.empty((m, ENTRY), means2d.dtype)
-    for s in prange(m):
-        g = ids[s]
-        out[s, 0], out[s, 1] = means2d[g, 0], means2d[g, 1]
-        out[s, 2], out[s, 3], out[s, 4] = conics[g, 0], conics[g, 1], conics[g, 2]
-        out[s, 5] = opac[g]
-        out[s, 6], out[s, 7], out[s, 8] = colors[g, 0], colors[g, 1], colors[g, 2]
-        out[s, 9] = depths[g]
+def pack_gaussians(means2d, conics, opac, colors, depths):
+    """``[n, ENTRY]``: what compositing reads of each Gaussian (:data:`ENTRY`'s layout) in one
+    row."""
+    n = opac.shape[0]
+    out = np.empty((n, ENTRY), means2d.dtype)
+    for g in prange(n):
+        out[g, 0], out[g, 1] = means2d[g, 0], means2d[g, 1]
+        out[g, 2], out[g, 3], out[g, 4] = conics[g, 0], conics[g, 1], conics[g, 2]
+        out[g, 5] = opac[g]
+        out[g, 6], out[g, 7], out[g, 8] = colors[g, 0], colors[g, 1], colors[g, 2]
+        out[g, 9] = depths[g]
         # raw ≥ floor ⇔ q ≤ min(4.5, ln(255 o)); past it by Q_MARGIN, surely not composited
         o255 = opac[g] * INV_ALPHA_MIN
-        q_lim = min(FOOTPRINT_Q, math.log(o255)) if o255 > ZERO else -INV_ALPHA_MIN
-        out[s, 10] = q_lim + Q_MARGIN
+        out[g, 10] = min(FOOTPRINT_Q, math.log(o255)) + Q_MARGIN if o255 > ZERO else -ONE
     return out
 
 
 @njit(**JIT)
 def _alpha(px, py, pg, s, cst):
-    """``(raw, floor, q, dx, dy)`` of list entry ``s`` at pixel centre ``(px, py)``:
+    """``(raw, floor, q, dx, dy)`` of Gaussian ``s`` (a row of ``pg``, :func:`pack_gaussians`)
+    at pixel centre ``(px, py)``:
     ``raw = o · exp(-q)``, composited when ``raw >= floor`` (inside the 3σ ellipse and
     ``α ≥ 1/255``); ``raw = -1`` where ``q`` is surely past that (no exp)."""
     dx = px - pg[s, 0]
@@ -277,9 +277,9 @@ def _alpha(px, py, pg, s, cst):
 
 
 @njit(parallel=True, **JIT)
-def composite_forward(pg, tile_off, xs, ys, tile, tiles_x, width, height, cst):
+def composite_forward(pg, ids, tile_off, xs, ys, tile, tiles_x, width, height, cst):
     """``(rgb [H*W, 3], opacity [H*W], depth [H*W], t_end [H*W], last [H*W], pairs [H*W])``:
-    front to back over each pixel's tile list (``pg`` from :func:`gather_pairs`; ``xs``,
+    front to back over each pixel's tile list (``pg`` from :func:`pack_gaussians`; ``xs``,
     ``ys`` the pixel-centre coordinates); ``last`` = list entries up to the last composited
     one, ``t_end`` the transmittance after it."""
     n_pix = width * height
@@ -303,7 +303,8 @@ def composite_forward(pg, tile_off, xs, ys, tile, tiles_x, width, height, cst):
                 end = 0
                 cnt = 0
                 for s in range(s0, s1):
-                    raw, floor, _, _, _ = _alpha(px, py, pg, s, cst)
+                    e = ids[s]
+                    raw, floor, _, _, _ = _alpha(px, py, pg, e, cst)
                     if raw < floor:
                         continue
                     alpha = min(raw, cst[ALPHA_MAX])
@@ -311,10 +312,10 @@ def composite_forward(pg, tile_off, xs, ys, tile, tiles_x, width, height, cst):
                     if tn < cst[T_MIN]:
                         break
                     w = alpha * T
-                    cr += w * pg[s, 6]
-                    cg += w * pg[s, 7]
-                    cb += w * pg[s, 8]
-                    cz += w * pg[s, 9]
+                    cr += w * pg[e, 6]
+                    cg += w * pg[e, 7]
+                    cb += w * pg[e, 8]
+                    cz += w * pg[e, 9]
                     co += w
                     T = tn
                     end = s - s0 + 1
@@ -326,18 +327,18 @@ def composite_forward(pg, tile_off, xs, ys, tile, tiles_x, width, height, cst):
 
 
 @njit(parallel=True, **JIT)
-def composite_backward(pg, tile_off, xs, ys, tile, tiles_x, width, height, cst, t_end, last,
-                       g_rgb, g_opa, g_dep):  # fmt: skip
-    """``[pairs, 10]`` gradient rows (:data:`ROW`'s layout), one per list entry, from the
-    gradients of the image's colour, opacity and depth: per pixel back to front from its last
-    composited entry, ``T`` recovered by dividing out ``1 − α`` (module docstring)."""
-    dt = pg.dtype
-    rows = np.zeros((pg.shape[0], ROW), dt)
+def composite_backward(pg, ids, tile_off, xs, ys, tile, tiles_x, width, height, cst, t_end,
+                       last, g_rgb, g_opa, g_dep, rows):  # fmt: skip
+    """Into ``rows [pairs, ROW]`` (any contents; each tile zeroes its own): one gradient row
+    (:data:`ROW`'s layout) per list entry, from the gradients of the image's colour, opacity
+    and depth: per pixel back to front from its last composited entry, ``T`` recovered by
+    dividing out ``1 − α`` (module docstring)."""
     n_tiles = tile_off.shape[0] - 1
     for t in prange(n_tiles):
         ty = t // tiles_x
         tx = t - ty * tiles_x
         s0 = tile_off[t]
+        rows[s0 : tile_off[t + 1], :] = ZERO
         for j in range(ty * tile, min(ty * tile + tile, height)):
             for i in range(tx * tile, min(tx * tile + tile, width)):
                 p = j * width + i
@@ -347,14 +348,15 @@ def composite_backward(pg, tile_off, xs, ys, tile, tiles_x, width, height, cst, 
                 go, gz = g_opa[p], g_dep[p]
                 sr = sg = sb = sz = so = ZERO  # Σ w f of the entries behind
                 for s in range(s0 + last[p] - 1, s0 - 1, -1):
-                    raw, floor, q, dx, dy = _alpha(px, py, pg, s, cst)
+                    e = ids[s]
+                    raw, floor, q, dx, dy = _alpha(px, py, pg, e, cst)
                     if raw < floor:
                         continue
                     alpha = min(raw, cst[ALPHA_MAX])
                     keep = ONE - alpha
                     T = T / keep  # the transmittance in front of this entry
                     w = alpha * T
-                    r, g, b, z = pg[s, 6], pg[s, 7], pg[s, 8], pg[s, 9]
+                    r, g, b, z = pg[e, 6], pg[e, 7], pg[e, 8], pg[e, 9]
                     rows[s, 6] += w * gr
                     rows[s, 7] += w * gg
                     rows[s, 8] += w * gb
@@ -371,7 +373,7 @@ def composite_backward(pg, tile_off, xs, ys, tile, tiles_x, width, height, cst, 
                         continue
                     rows[s, 5] += d_alpha * math.exp(-q)
                     d_q = -d_alpha * raw
-                    ca, cb_, cc = pg[s, 2], pg[s, 3], pg[s, 4]
+                    ca, cb_, cc = pg[e, 2], pg[e, 3], pg[e, 4]
                     rows[s, 0] -= d_q * (ca * dx + cb_ * dy)
                     rows[s, 1] -= d_q * (cb_ * dx + cc * dy)
                     rows[s, 2] += d_q * HALF * dx * dx

@@ -35,7 +35,7 @@ from torch import Tensor
 from torch.autograd.function import once_differentiable
 
 from nvsbench.methods.camera import Camera
-from nvsbench.methods.fields.base import Splats
+from nvsbench.methods.fields.base import SplatParams, Splats
 
 THREADING_LAYER = "workqueue"
 _kernels = None
@@ -62,10 +62,16 @@ def kernels():
 
         if "NUMBA_THREADING_LAYER" not in os.environ:
             numba.config.THREADING_LAYER = THREADING_LAYER
-        from nvsbench.methods.integrators import splat_kernels
+        from nvsbench.methods.integrators import splat_gaussian_kernels, splat_kernels
 
-        _kernels = splat_kernels
-    return _kernels
+        _kernels = (splat_kernels, splat_gaussian_kernels)
+    return _kernels[0]
+
+
+def gaussian_kernels():
+    """The covariance and colour kernels' module (:func:`kernels` first)."""
+    kernels()
+    return _kernels[1]
 
 
 def numba_threads() -> int:
@@ -111,6 +117,40 @@ def _camera_args(cam: Camera, dtype: torch.dtype, near: float, dilation: float) 
     }
 
 
+class GaussiansFunction(torch.autograd.Function):
+    """``(means, log_scales, quats, sh_dc, sh_rest, degree, camera centre)`` → ``(covariances
+    [n, 3, 3], colours [n, 3])``: the field's covariance and SH colour, compiled
+    (:mod:`methods.integrators.splat_gaussian_kernels`)."""
+
+    @staticmethod
+    def forward(ctx, means, log_scales, quats, sh_dc, sh_rest, degree: int, center):
+        arrays = [_np(t) for t in (means, log_scales, quats, sh_dc, sh_rest)]
+        ctx.arrays, ctx.degree, ctx.center = arrays, int(degree), center
+        covs, colors = gaussian_kernels().forward(*arrays, int(degree), center)
+        return torch.from_numpy(covs), torch.from_numpy(colors)
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx, g_cov, g_col):
+        means = ctx.arrays[0]
+        n = means.shape[0]
+        z = lambda g, shape: _np(g) if g is not None else np.zeros(shape, means.dtype)  # noqa: E731
+        grads = gaussian_kernels().backward(
+            *ctx.arrays, ctx.degree, ctx.center, z(g_cov, (n, 3, 3)), z(g_col, (n, 3))
+        )
+        return (*(torch.from_numpy(g) for g in grads), None, None)
+
+
+def gaussians_splats(p: SplatParams, camera_center: Tensor) -> Splats:
+    """:class:`~methods.fields.base.Splats` from the raw parameters, covariance and colour by
+    :class:`GaussiansFunction` (the field's ``splats`` to float rounding)."""
+    center = _np(camera_center.to(p.means.dtype).cpu()).copy()
+    covs, colors = GaussiansFunction.apply(
+        p.means, p.log_scales, p.quats, p.sh_dc, p.sh_rest, p.sh_degree, center
+    )
+    return Splats(p.means, covs, p.opacities, colors)
+
+
 class ProjectFunction(torch.autograd.Function):
     """``(means [n, 3], covariances [n, 3, 3], opacities [n] (read, no gradient), camera
     arguments)`` → ``(means2d, conics, depths, radii, reach)`` (the torch route's
@@ -144,6 +184,21 @@ class ProjectFunction(torch.autograd.Function):
         return torch.from_numpy(d_means), torch.from_numpy(d_covs), None, None
 
 
+_scratch: dict = {}
+
+
+def scratch_rows(pairs: int, dtype) -> np.ndarray:
+    """``[pairs, ROW]`` rows for the backward's per-pair gradients, from one buffer per dtype
+    that is kept and grown (a backward uses it only until it returns): a fresh array of
+    megabytes each step costs its page faults again, about a third of the step."""
+    k = kernels()
+    buf = _scratch.get(np.dtype(dtype))
+    if buf is None or buf.shape[0] < pairs:
+        buf = np.empty((max(pairs, 1024) * 5 // 4, k.ROW), dtype)
+        _scratch[np.dtype(dtype)] = buf
+    return buf[:pairs]
+
+
 class RasterizeFunction(torch.autograd.Function):
     """``(means2d, conics, depths, opacities, colours, reach, geometry)`` → ``(rgb [H*W, 3],
     opacity [H*W], view depth [H*W])``; the composited (pixel, Gaussian) pairs are left on
@@ -157,14 +212,14 @@ class RasterizeFunction(torch.autograd.Function):
         tile_off, ids, pair_off, pair_of = k.bin_tiles(
             m2, _np(reach), dep, m2.dtype.type(tile), geo["tiles_x"], geo["tiles_y"]
         )
-        pg = k.gather_pairs(ids, m2, con, _np(opacities), _np(colors), dep)
+        pg = k.pack_gaussians(m2, con, _np(opacities), _np(colors), dep)
         rgb, opa, z, t_end, last, pairs = k.composite_forward(
-            pg, tile_off, geo["xs"], geo["ys"], tile, geo["tiles_x"], geo["width"], geo["height"],
-            geo["rules"],
+            pg, ids, tile_off, geo["xs"], geo["ys"], tile, geo["tiles_x"], geo["width"],
+            geo["height"], geo["rules"],
         )  # fmt: skip
         geo["pairs"] = int(pairs.sum())
         ctx.geo = geo
-        ctx.state = (pg, tile_off, pair_off, pair_of, t_end, last)
+        ctx.state = (pg, ids, tile_off, pair_off, pair_of, t_end, last)
         ctx.n = means2d.shape[0]
         out = torch.from_numpy(rgb), torch.from_numpy(opa), torch.from_numpy(z)
         return out
@@ -172,15 +227,16 @@ class RasterizeFunction(torch.autograd.Function):
     @staticmethod
     @once_differentiable
     def backward(ctx, g_rgb, g_opa, g_dep):
-        pg, tile_off, pair_off, pair_of, t_end, last = ctx.state
+        pg, ids, tile_off, pair_off, pair_of, t_end, last = ctx.state
         geo = ctx.geo
         n_pix = geo["width"] * geo["height"]
         z = lambda g, shape: _np(g) if g is not None else np.zeros(shape, pg.dtype)  # noqa: E731
         k = kernels()
-        rows = k.composite_backward(
-            pg, tile_off, geo["xs"], geo["ys"], geo["tile"], geo["tiles_x"], geo["width"],
+        rows = scratch_rows(ids.shape[0], pg.dtype)
+        k.composite_backward(
+            pg, ids, tile_off, geo["xs"], geo["ys"], geo["tile"], geo["tiles_x"], geo["width"],
             geo["height"], geo["rules"], t_end, last, z(g_rgb, (n_pix, 3)), z(g_opa, (n_pix,)),
-            z(g_dep, (n_pix,)),
+            z(g_dep, (n_pix,)), rows,
         )  # fmt: skip
         per = torch.from_numpy(k.reduce_pairs(rows, pair_off, pair_of))
         return per[:, 0:2], per[:, 2:5], per[:, 9], per[:, 5], per[:, 6:9], None, None
@@ -228,24 +284,31 @@ def warm_up() -> float:
     t0 = time.perf_counter()
     gen = torch.Generator().manual_seed(0)
     n = 8
-    means = (0.4 * (torch.rand(n, 3, generator=gen) - 0.5)).requires_grad_()
-    covs = (0.01 * torch.eye(3)).repeat(n, 1, 1).requires_grad_()
-    opac = torch.full((n,), 0.5, requires_grad=True)
-    colors = torch.rand(n, 3, generator=gen).requires_grad_()
+    p = SplatParams(
+        (0.4 * (torch.rand(n, 3, generator=gen) - 0.5)).requires_grad_(),
+        torch.full((n, 3), -2.5, requires_grad=True),
+        torch.randn(n, 4, generator=gen).requires_grad_(),
+        torch.full((n,), 0.5, requires_grad=True),
+        torch.randn(n, 3, 1, generator=gen).requires_grad_(),
+        torch.randn(n, 3, 15, generator=gen).requires_grad_(),
+        3,
+    )
     c2w = torch.eye(4)
     c2w[:3, 3] = torch.tensor([0.0, 0.0, 2.0])  # looking down -z at the origin
     cam = Camera(c2w, 10.0, 6, 5)
-    rgb, opacity, z, *_ = rasterize(
-        Splats(means, covs, opac, colors), cam, tile=4, near=0.2, dilation=0.3
-    )
+    g = gaussians_splats(p, cam.center)
+    rgb, opacity, z, *_ = rasterize(g, cam, tile=4, near=0.2, dilation=0.3)
     (rgb.sum() + opacity.sum() + z.sum()).backward()
     return time.perf_counter() - t0
 
 
 __all__ = [
     "THREADING_LAYER",
+    "GaussiansFunction",
     "ProjectFunction",
     "RasterizeFunction",
+    "gaussian_kernels",
+    "gaussians_splats",
     "kernels",
     "numba_missing",
     "numba_threads",

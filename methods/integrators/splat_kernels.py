@@ -276,12 +276,51 @@ def _alpha(px, py, pg, s, cst):
     return raw, floor, q, dx, dy
 
 
+@njit(**JIT)
+def _rect_q_min(pg, e, x0, x1, y0, y1):
+    """The least ``q`` of Gaussian ``e`` over the rectangle ``[x0, x1] × [y0, y1]`` (a tile's
+    pixel centres): 0 with the centre inside, else the least over its four edges."""
+    mx, my = pg[e, 0], pg[e, 1]
+    a, b, c = pg[e, 2], pg[e, 3], pg[e, 4]
+    if (x0 <= mx <= x1 and y0 <= my <= y1) or not (a > ZERO and c > ZERO):
+        return ZERO
+    best = np.inf
+    for dx in (x0 - mx, x1 - mx):
+        dy = min(max(-b * dx / c, y0 - my), y1 - my)
+        best = min(best, HALF * (a * dx * dx + TWO * b * dx * dy + c * dy * dy))
+    for dy in (y0 - my, y1 - my):
+        dx = min(max(-b * dy / a, x0 - mx), x1 - mx)
+        best = min(best, HALF * (a * dx * dx + TWO * b * dx * dy + c * dy * dy))
+    return best
+
+
+@njit(**JIT)
+def _tile_entries(pg, ids, tile_off, t, xs, ys, tile, tiles_x, width, height):
+    """The slots of tile ``t``'s list whose Gaussian can be composited at one of its pixels
+    (its least ``q`` over the tile within the Gaussian's limit, row 10 of ``pg``), in list
+    order: the others fail every pixel's test, so both passes skip them per tile."""
+    ty = t // tiles_x
+    tx = t - ty * tiles_x
+    x0, x1 = xs[tx * tile], xs[min(tx * tile + tile, width) - 1]
+    y0, y1 = ys[ty * tile], ys[min(ty * tile + tile, height) - 1]
+    s0, s1 = tile_off[t], tile_off[t + 1]
+    loc = np.empty(s1 - s0, np.int64)
+    m = 0
+    for s in range(s0, s1):
+        e = ids[s]
+        if _rect_q_min(pg, e, x0, x1, y0, y1) <= pg[e, 10]:
+            loc[m] = s
+            m += 1
+    return loc[:m]
+
+
 @njit(parallel=True, **JIT)
 def composite_forward(pg, ids, tile_off, xs, ys, tile, tiles_x, width, height, cst):
     """``(rgb [H*W, 3], opacity [H*W], depth [H*W], t_end [H*W], last [H*W], pairs [H*W])``:
     front to back over each pixel's tile list (``pg`` from :func:`pack_gaussians`; ``xs``,
-    ``ys`` the pixel-centre coordinates); ``last`` = list entries up to the last composited
-    one, ``t_end`` the transmittance after it."""
+    ``ys`` the pixel-centre coordinates); ``last`` = entries of the tile's
+    :func:`_tile_entries` up to the last composited one, ``t_end`` the transmittance after
+    it."""
     n_pix = width * height
     dt = pg.dtype
     rgb = np.zeros((n_pix, 3), dt)
@@ -294,7 +333,7 @@ def composite_forward(pg, ids, tile_off, xs, ys, tile, tiles_x, width, height, c
     for t in prange(n_tiles):
         ty = t // tiles_x
         tx = t - ty * tiles_x
-        s0, s1 = tile_off[t], tile_off[t + 1]
+        loc = _tile_entries(pg, ids, tile_off, t, xs, ys, tile, tiles_x, width, height)
         for j in range(ty * tile, min(ty * tile + tile, height)):
             for i in range(tx * tile, min(tx * tile + tile, width)):
                 px, py = xs[i], ys[j]
@@ -302,8 +341,8 @@ def composite_forward(pg, ids, tile_off, xs, ys, tile, tiles_x, width, height, c
                 cr = cg = cb = cz = co = ZERO
                 end = 0
                 cnt = 0
-                for s in range(s0, s1):
-                    e = ids[s]
+                for k in range(loc.shape[0]):
+                    e = ids[loc[k]]
                     raw, floor, _, _, _ = _alpha(px, py, pg, e, cst)
                     if raw < floor:
                         continue
@@ -318,7 +357,7 @@ def composite_forward(pg, ids, tile_off, xs, ys, tile, tiles_x, width, height, c
                     cz += w * pg[e, 9]
                     co += w
                     T = tn
-                    end = s - s0 + 1
+                    end = k + 1
                     cnt += 1
                 p = j * width + i
                 rgb[p, 0], rgb[p, 1], rgb[p, 2] = cr, cg, cb
@@ -337,8 +376,8 @@ def composite_backward(pg, ids, tile_off, xs, ys, tile, tiles_x, width, height, 
     for t in prange(n_tiles):
         ty = t // tiles_x
         tx = t - ty * tiles_x
-        s0 = tile_off[t]
-        rows[s0 : tile_off[t + 1], :] = ZERO
+        rows[tile_off[t] : tile_off[t + 1], :] = ZERO
+        loc = _tile_entries(pg, ids, tile_off, t, xs, ys, tile, tiles_x, width, height)
         for j in range(ty * tile, min(ty * tile + tile, height)):
             for i in range(tx * tile, min(tx * tile + tile, width)):
                 p = j * width + i
@@ -347,7 +386,8 @@ def composite_backward(pg, ids, tile_off, xs, ys, tile, tiles_x, width, height, 
                 gr, gg, gb = g_rgb[p, 0], g_rgb[p, 1], g_rgb[p, 2]
                 go, gz = g_opa[p], g_dep[p]
                 sr = sg = sb = sz = so = ZERO  # Σ w f of the entries behind
-                for s in range(s0 + last[p] - 1, s0 - 1, -1):
+                for k in range(last[p] - 1, -1, -1):
+                    s = loc[k]
                     e = ids[s]
                     raw, floor, q, dx, dy = _alpha(px, py, pg, e, cst)
                     if raw < floor:

@@ -54,7 +54,7 @@ class TrainResult:
     density_evals_per_ray: float = 0.0
     color_evals_per_ray: float = 0.0
     stopped_by_time: bool = False
-    # torch.compile (bench.cell.compile) and an integrator's kernels (prepare) before the clock starts
+    # torch.compile (cell.compile) and an integrator's kernels (prepare) before the clock starts
     compile_s: float = 0.0
     # (step, train_s, value) at each checkpoint; train_s excludes all checkpoint time
     curve: list[tuple[int, float, float]] = field(default_factory=list)

@@ -7,6 +7,9 @@ defaults:
   - budget: quick
   - _self_
   - experiment: null   # experiment=NAME: a sweep from configs/experiment/
+  # console and run.log quiet unless verbose=true
+  - override hydra/job_logging: bench
+  - override hydra/hydra_logging: bench
 
 task: cell            # cell | oned (the 1D integrator study, configs/oned.yaml)
 seed: 0
@@ -28,6 +31,9 @@ cpu_kernels: reproducible
 # same host a claim is also taken over as soon as its process is gone. Longer than any cell.
 claim_timeout_s: 86400
 progress: auto        # tqdm bar with loss / PSNR / rays/s: auto = on a terminal, true, false
+# true (or -v): Hydra's launch lines, third-party INFO logs and a sweep's every skipped pair on
+# the console (configs/hydra/*_logging/bench.yaml). Not in the cell's identity.
+verbose: false
 eval:
   chunk_rays: 4096
 # Anytime curve: PSNR on fixed held-out pixels at checkpoints spaced geometrically in steps (the

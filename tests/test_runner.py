@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -37,13 +39,19 @@ def shared_dataset_cache(tmp_path_factory):
 
 
 def nvs_bench(
-    tmp: Path, *overrides: str, multirun: bool = False, rc: int = 0, scene: list[str] = TINY
+    tmp: Path,
+    *overrides: str,
+    multirun: bool = False,
+    rc: int = 0,
+    scene: list[str] = TINY,
+    cache: Path | None = None,
 ) -> subprocess.CompletedProcess:
-    """Run ``nvs-bench`` on the tiny scene and check its exit status is ``rc``."""
+    """Run ``nvs-bench`` on the tiny scene (datasets in ``cache``, default the module's) and
+    check its exit status is ``rc``."""
     cmd = [sys.executable, "-m", "nvsbench.bench.cell.run"]
     if multirun:
         cmd.append("-m")
-    cache = _CACHE.get("dir", tmp / "cache")
+    cache = cache or _CACHE.get("dir", tmp / "cache")
     cmd += [*scene, f"results_dir={tmp / 'results'}", f"cache_dir={cache}", *overrides]
     env = dict(os.environ, HYDRA_FULL_ERROR="1")
     proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
@@ -58,11 +66,18 @@ def records(tmp: Path) -> list[dict]:
 
 
 @pytest.fixture(scope="module")
-def sweep_dir(tmp_path_factory, shared_dataset_cache) -> Path:
-    """A 2-cell multirun (two integrators), shared by several tests."""
+def sweep_run(shared_dataset_cache, tmp_path_factory):
+    """A 2-cell multirun (two integrators) and a pair it leaves out (plenoxels × splat), shared by
+    several tests: its folder, its process, and whether it rendered the module's dataset."""
     tmp = tmp_path_factory.mktemp("sweep")
-    nvs_bench(tmp, FIELD, "integrator=quadrature,ours_trapezoid", multirun=True)
-    return tmp
+    renders = not any(_CACHE["dir"].iterdir())
+    proc = nvs_bench(tmp, FIELD, "integrator=quadrature,ours_trapezoid,splat", multirun=True)
+    return tmp, proc, renders
+
+
+@pytest.fixture(scope="module")
+def sweep_dir(sweep_run) -> Path:
+    return sweep_run[0]
 
 
 def test_multirun_writes_one_record_per_cell(sweep_dir):
@@ -153,6 +168,75 @@ def test_record_names_its_cpu_kernels_and_each_dataset_file(sweep_dir):
         assert "cpu_kernels" not in r["config"]  # recorded, not part of the cell's identity
         files = r["dataset"]["files"]
         assert files == {k: v[:FILE_DIGEST_CHARS] for k, v in meta["files"].items()}
+
+
+def test_a_sweep_is_quiet_and_counts_the_pairs_it_leaves_out_in_one_line(sweep_run):
+    """No third-party INFO log (PyOpenGL loads as the scene renders), no Hydra launch line, no
+    line per skipped pair: each cell's line, the summary, and the pairs in one line and a file."""
+    tmp, proc, renders = sweep_run
+    assert renders  # the scene was rendered in this run
+    out = proc.stdout + proc.stderr
+    assert "[INFO]" not in out and "OpenGL" not in out and "[HYDRA]" not in out, out
+    assert "skip (" not in out, out
+    lines = out.splitlines()
+    cells = [line for line in lines if re.match(r"\[nvs-bench\] plenoxels-\w+-smoke-s0-", line)]
+    assert len(cells) == 2 and all(": PSNR " in line for line in cells), out
+    (pairs,) = [line for line in lines if "left out" in line]
+    assert "1 pair left out (incompatible: 1), listed in " in pairs and "verbose=true" in pairs
+    listed = Path(pairs.split("listed in ")[1].split(" (")[0])
+    assert listed.is_relative_to(tmp / "results") and listed.name == "skipped_pairs.txt"
+    (row,) = listed.read_text().splitlines()
+    assert row.startswith("lego_brick/plenoxels-splat-smoke-s0: incompatible: integrator 'splat'")
+    assert len(lines) == 4, out  # two cells, the summary and its pairs line
+
+
+def test_verbose_shows_launch_lines_third_party_info_and_each_skipped_pair(tmp_path):
+    # a dataset cache of its own: the scene renders, so PyOpenGL loads in this run
+    proc = nvs_bench(
+        tmp_path, FIELD, "integrator=quadrature,splat", "-v", multirun=True, cache=tmp_path / "c"
+    )
+    assert "[HYDRA] Launching 2 jobs locally" in proc.stdout
+    assert re.search(r"\[HYDRA\] \t#1 : .*integrator=splat", proc.stdout)
+    if importlib.util.find_spec("OpenGL_accelerate") is None:
+        assert "[OpenGL.acceleratesupport][INFO] - No OpenGL_accelerate module" in proc.stdout
+    skip = "[nvs-bench] skip (incompatible): lego_brick/plenoxels-splat-smoke-s0: integrator"
+    assert skip in proc.stdout
+    assert "1 pair left out (incompatible: 1)" in proc.stdout
+
+
+def test_one_cell_of_an_incompatible_pair_says_why(tmp_path):
+    proc = nvs_bench(tmp_path, FIELD, "integrator=splat")
+    assert proc.stdout.startswith(
+        "[nvs-bench] skip (incompatible): lego_brick/plenoxels-splat-smoke-s0: integrator 'splat' "
+        "needs SplatGaussians; field 'plenoxels' (Plenoxels) lacks it"
+    )
+    assert not (tmp_path / "results" / "lego_brick").exists()
+
+
+def test_the_summary_counts_pairs_left_out_by_reason():
+    from nvsbench.bench.records.sweep import SKIPPED, Outcome, skipped_pairs_text, summary_lines
+
+    outcomes = [
+        Outcome("s/a-x", "ok"),
+        Outcome("s/a-y", SKIPPED, reason="incompatible: y needs P; a lacks it"),
+        Outcome("s/b-y", SKIPPED, reason="incompatible: y needs P; b lacks it"),
+        Outcome("s/c-x", SKIPPED, reason="not in this sweep: c is swept only with y"),
+        Outcome("s/a-z", SKIPPED, reason="done"),
+    ]
+    lines = summary_lines(outcomes, [], Path("R/skipped_pairs.txt"))
+    assert lines == [
+        "[nvs-bench] summary: 1 ok, 0 failed, 4 skipped",
+        "[nvs-bench]   3 pairs left out (incompatible: 2, not in this sweep: 1), listed in "
+        "R/skipped_pairs.txt (verbose=true prints each)",
+    ]
+    assert skipped_pairs_text(outcomes).splitlines() == [
+        "s/a-y: incompatible: y needs P; a lacks it",
+        "s/b-y: incompatible: y needs P; b lacks it",
+        "s/c-x: not in this sweep: c is swept only with y",
+    ]
+    assert summary_lines(outcomes[:1] + outcomes[-1:], []) == [
+        "[nvs-bench] summary: 1 ok, 0 failed, 1 skipped"
+    ]
 
 
 def test_second_identical_multirun_skips_every_cell(sweep_dir):

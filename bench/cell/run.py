@@ -35,8 +35,7 @@ from nvsbench.bench.cell.resources import (
 from nvsbench.bench.cell.steps import failure_wrapper, timed
 from nvsbench.bench.cell.threads import wait_policy, waits_passively
 from nvsbench.bench.cell.train import step_flops, train_field
-from nvsbench.bench.config import catalog  # catalog: ${every:GROUP}
-from nvsbench.bench.config.entry import hydra_preflight
+from nvsbench.bench.config import catalog, entry  # catalog: ${every:GROUP}
 from nvsbench.bench.config.schema import ConfigError, check_bench
 from nvsbench.bench.records import claims, sweep
 from nvsbench.bench.records import results as R
@@ -47,6 +46,7 @@ from nvsbench.scenes import suite  # suite hook: ${nerf_synthetic_scenes:ROOT}, 
 
 suite.register_resolvers()
 catalog.register_resolvers()
+entry.register_resolvers()  # ${log_level:${verbose}} in configs/hydra/*_logging/bench.yaml
 
 # Keys of the composed config that name *where* and *how often* things run, not *what* is
 # measured: they are left out of the cell's identity (its config hash).
@@ -61,6 +61,7 @@ NON_IDENTITY_KEYS = (
     "claim_timeout_s",
     # which pairs a sweep runs, not what a cell measures (bench/config/catalog.py)
     "restrict_pairs",
+    "verbose",  # what the console shows
 )
 CONFIG_DIR = str(CONFIG_ROOT)
 
@@ -391,17 +392,26 @@ def write(cell: Cell, rec: R.Record) -> None:
         )
 
 
+def pair_left_out(cfg: DictConfig) -> str | None:
+    """Why this cell's field × integrator pair does not run, as ``KIND: reason`` (a kind of
+    ``sweep.PAIR_SKIPS``), or None (bench/config/catalog.py)."""
+    mismatch = catalog.pair_mismatch(cfg.field, cfg.integrator)
+    if mismatch is not None:
+        return f"{sweep.INCOMPATIBLE}: {mismatch}"
+    excluded = catalog.sweep_exclusion(cfg.field, cfg.integrator) if cfg.restrict_pairs else None
+    return None if excluded is None else f"{sweep.NOT_IN_SWEEP}: {excluded}"
+
+
 def run_cell(cfg: DictConfig) -> Outcome:
     """Run one cell (or skip it when its ok record exists or another worker holds its claim)
     and say how it ended."""
-    mismatch = catalog.pair_mismatch(cfg.field, cfg.integrator)
-    if mismatch is not None:
-        print(f"[nvs-bench] skip (incompatible): {cell_label(cfg)}: {mismatch}")
-        return Outcome(cell_label(cfg), SKIPPED, reason=f"incompatible: {mismatch}")
-    excluded = catalog.sweep_exclusion(cfg.field, cfg.integrator) if cfg.restrict_pairs else None
-    if excluded is not None:
-        print(f"[nvs-bench] skip (not in this sweep): {cell_label(cfg)}: {excluded}")
-        return Outcome(cell_label(cfg), SKIPPED, reason=f"not in this sweep: {excluded}")
+    left_out = pair_left_out(cfg)
+    if left_out is not None:
+        # a sweep counts these in one line of its summary (bench/records/sweep.py)
+        if cfg.get("verbose") or not sweep.is_multirun():
+            kind, _, why = left_out.partition(": ")
+            print(f"[nvs-bench] skip ({kind}): {cell_label(cfg)}: {why}")
+        return Outcome(cell_label(cfg), SKIPPED, reason=left_out)
     cell = resolve(cfg)
     ours, holder = claims.acquire(cell.out, float(cfg.claim_timeout_s))
     if ours is None:
@@ -510,8 +520,9 @@ def hydra_main(cfg: DictConfig):
 def main() -> None:
     """``nvs-bench``: exits 2 with one line when the command line or its config is misused
     (before any cell runs; ``nvsbench.bench.config.entry``), 1 when the cell, or any cell of the
-    sweep, failed."""
-    hydra_preflight("nvs-bench", "bench", check_bench)
+    sweep, failed. ``-v`` is ``verbose=true``."""
+    sys.argv[1:] = entry.verbose_flag(sys.argv[1:])
+    entry.hydra_preflight("nvs-bench", "bench", check_bench)
     hydra_main()
     sys.exit(sweep.exit_status())
 

@@ -34,6 +34,9 @@ from nvsbench.configs import CONFIG_DIR
 BASIC_SWEEPER = "hydra._internal.core_plugins.basic_sweeper.BasicSweeper"
 # Hydra flags after which the app does not run a job (help, printing the config, completion).
 NO_JOB_FLAGS = ("help", "hydra_help", "version", "cfg", "info", "shell_completion")
+# The flags an app with a ``verbose`` key reads as ``verbose=true`` (nvs-bench).
+VERBOSE_FLAGS = ("-v", "--verbose")
+LOG_LEVEL_RESOLVER = "log_level"
 # A check: the composed config of one job -> None, or ConfigError. ``here``: the job runs on
 # this machine (not through a remote launcher).
 Check = Callable[..., None]
@@ -213,6 +216,25 @@ def _close_keys(key: str, overrides: list[str], config_name: str) -> str:
     if close:
         return f" (did you mean {(parent + '.') if parent else ''}{close[0]}?)"
     return f" (keys of {parent or 'the top level'}: {', '.join(keys)})" if keys else ""
+
+
+def log_level(verbose) -> str:
+    """The logging level of a Hydra app's console and log file: ``INFO`` when ``verbose``
+    (Hydra's launch lines, third-party INFO lines), else ``WARNING`` (the
+    ``${log_level:${verbose}}`` resolver of ``configs/hydra/*_logging/bench.yaml``)."""
+    return "INFO" if verbose is True else "WARNING"
+
+
+def register_resolvers() -> None:
+    """Register ``${log_level:VERBOSE}`` (idempotent)."""
+    if not OmegaConf.has_resolver(LOG_LEVEL_RESOLVER):
+        OmegaConf.register_new_resolver(LOG_LEVEL_RESOLVER, log_level)
+
+
+def verbose_flag(argv: Sequence[str]) -> list[str]:
+    """``argv`` with the flag ``-v`` (or ``--verbose``) written as the override
+    ``verbose=true``."""
+    return ["verbose=true" if a in VERBOSE_FLAGS else a for a in argv]
 
 
 def refuse(prog: str, error: ConfigError) -> int:

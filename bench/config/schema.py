@@ -258,6 +258,7 @@ BENCH = {
     "cpu_kernels": choice("reproducible", "fast"),
     "claim_timeout_s": number(gt=0),
     "progress": Rule("choose auto, true or false", lambda v: v == "auto" or isinstance(v, bool)),
+    "verbose": boolean(note="true: launch lines, INFO logs, each skipped pair"),
     "eval": mapping(),
     "curve": mapping(),
     "scene": mapping(),

@@ -13,11 +13,17 @@ from __future__ import annotations
 
 import json
 import sys
+from collections import Counter
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 OUTCOME_NAME = "nvs_outcome.json"
 OK, FAILED, SKIPPED = "ok", "failed", "skipped"
+# Reasons a sweep leaves a field x integrator pair out (bench/config/catalog.py): in a
+# multirun one summary line counts them and this file in the sweep's folder lists them.
+INCOMPATIBLE, NOT_IN_SWEEP = "incompatible", "not in this sweep"
+PAIR_SKIPS = (INCOMPATIBLE, NOT_IN_SWEEP)
+SKIPPED_PAIRS_NAME = "skipped_pairs.txt"
 
 
 @dataclass
@@ -57,6 +63,7 @@ def job_dir() -> Path | None:
 
 
 def is_multirun() -> bool:
+    """Whether this job is one of a Hydra multirun (``-m``)."""
     from hydra.core.hydra_config import HydraConfig
     from hydra.types import RunMode
 
@@ -86,13 +93,35 @@ def collect(sweep_dir: Path) -> tuple[list[Outcome], list[Path]]:
     return outcomes, missing
 
 
-def summary_lines(outcomes: list[Outcome], missing: list[Path]) -> list[str]:
-    """The closing summary: counts, then one line per failed cell with its error."""
+def pair_skips(outcomes: list[Outcome]) -> list[Outcome]:
+    """The outcomes of pairs the sweep left out (:data:`PAIR_SKIPS`), not of skipped cells."""
+    return [o for o in outcomes if o.status == SKIPPED and o.reason.split(":")[0] in PAIR_SKIPS]
+
+
+def skipped_pairs_text(outcomes: list[Outcome]) -> str:
+    """:data:`SKIPPED_PAIRS_NAME`'s text: one line per pair left out, with the reason."""
+    return "".join(f"{o.cell}: {o.reason}\n" for o in pair_skips(outcomes))
+
+
+def summary_lines(
+    outcomes: list[Outcome], missing: list[Path], pairs_file: Path | None = None
+) -> list[str]:
+    """The closing summary: counts; the pairs left out in one line (how many, why, and where
+    ``pairs_file`` lists them); then one line per failed cell with its error."""
     n = {s: sum(o.status == s for o in outcomes) for s in (OK, FAILED, SKIPPED)}
     head = (
         f"[nvs-bench] summary: {n[OK]} ok, {n[FAILED] + len(missing)} failed, {n[SKIPPED]} skipped"
     )
     lines = [head]
+    pairs = pair_skips(outcomes)
+    if pairs:
+        why = Counter(o.reason.split(":")[0] for o in pairs)
+        where = f"listed in {pairs_file}" if pairs_file is not None else "not listed"
+        lines.append(
+            f"[nvs-bench]   {len(pairs)} pair{'s' * (len(pairs) != 1)} left out ("
+            + ", ".join(f"{k}: {why[k]}" for k in PAIR_SKIPS if why[k])
+            + f"), {where} (verbose=true prints each)"
+        )
     lines += [f"[nvs-bench]   FAILED {o.cell}: {o.error}" for o in outcomes if o.status == FAILED]
     lines += [f"[nvs-bench]   FAILED job {p.name}: no outcome written ({p})" for p in missing]
     return lines
@@ -108,8 +137,12 @@ class SweepSummary:
         # The files are the truth for every launcher; in-process jobs also reported to STATE.
         STATE.failed = [o for o in outcomes if o.status == FAILED]
         STATE.failed += [Outcome(p.name, FAILED, "no outcome written") for p in missing]
+        pairs_file = None
+        if pair_skips(outcomes):
+            pairs_file = sweep_dir / SKIPPED_PAIRS_NAME
+            pairs_file.write_text(skipped_pairs_text(outcomes))
         out = sys.stderr if STATE.failed else sys.stdout
-        print("\n".join(summary_lines(outcomes, missing)), file=out, flush=True)
+        print("\n".join(summary_lines(outcomes, missing, pairs_file)), file=out, flush=True)
 
     # Hydra calls these too; nothing to do.
     def on_run_start(self, config, **kwargs): ...

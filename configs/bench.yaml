@@ -7,7 +7,8 @@ defaults:
   - budget: quick
   - _self_
   - experiment: null   # experiment=NAME: a sweep from configs/experiment/
-  # console and run.log quiet unless verbose=true
+  # --help (configs/hydra/help/bench.yaml); console and run.log quiet unless verbose=true
+  - override hydra/help: bench
   - override hydra/job_logging: bench
   - override hydra/hydra_logging: bench
 

@@ -5,6 +5,7 @@
 defaults:
   - override hydra/job_logging: disabled
   - override hydra/hydra_logging: disabled
+  - override hydra/help: oned
   - _self_
 
 out: reports

@@ -4,6 +4,7 @@ defaults:
   - scene: lego_truck
   - override hydra/job_logging: disabled
   - override hydra/hydra_logging: disabled
+  - override hydra/help: scene
   - _self_
 
 out: ???                # output folder (must not exist or be empty, unless overwrite=true)

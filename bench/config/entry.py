@@ -15,7 +15,8 @@ sweep whose every cell is wrong, is refused before a dataset is generated; a cel
 only in combination is refused by the job itself (``nvs-bench`` records it as a failed cell and
 the sweep goes on), still before its dataset.
 
-:class:`ArgParser` is ``argparse``'s parser with a one-line error (``nvs-report``, ``nvs-perf``).
+:class:`ArgParser` is ``argparse``'s parser with a one-line error and the help layout of
+``nvsbench.bench.config.help`` (``nvs-report``, ``nvs-perf``).
 """
 
 from __future__ import annotations
@@ -28,6 +29,8 @@ from typing import NoReturn
 
 from omegaconf import DictConfig, OmegaConf
 
+from nvsbench.bench.config.help import FRONT, front_text, plain
+from nvsbench.bench.config.help import register_resolvers as register_help_resolvers
 from nvsbench.bench.config.schema import ConfigError, first_line, show
 from nvsbench.configs import CONFIG_DIR
 
@@ -49,7 +52,29 @@ def fail(prog: str, message: str, code: int = 2) -> NoReturn:
 
 
 class ArgParser(argparse.ArgumentParser):
-    """``argparse.ArgumentParser`` whose errors are one line (no usage block), exit status 2."""
+    """``argparse.ArgumentParser`` whose errors are one line (no usage block), exit status 2,
+    and whose help opens with the script's sentence, examples and subcommands
+    (``nvsbench.bench.config.help.FRONT``, by ``prog``) above the usage line, with no
+    reStructuredText markup in any text."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs["description"] = plain(kwargs.get("description"))
+        super().__init__(*args, **kwargs)
+
+    def add_argument(self, *args, **kwargs):
+        if "help" in kwargs:
+            kwargs["help"] = plain(kwargs["help"])
+        return super().add_argument(*args, **kwargs)
+
+    def format_help(self) -> str:
+        front = FRONT.get(self.prog)
+        if front is None:
+            return super().format_help()
+        description, self.description = self.description, None
+        try:
+            return front_text(self.prog, front) + super().format_help()
+        finally:
+            self.description = description
 
     def error(self, message: str) -> NoReturn:
         fail(self.prog, f"error: {message} (see {self.prog} --help)")
@@ -60,6 +85,7 @@ def hydra_preflight(prog: str, config_name: str, check: Check, argv: Sequence[st
     config is ``config_name``; exit 2 with one line on a misuse. Returns nothing when the
     command line is fine (or asks Hydra for help, a config printout or completion)."""
     argv = list(sys.argv[1:] if argv is None else argv)
+    register_help_resolvers()  # the app's --help lists its groups (configs/hydra/help/)
     from hydra._internal.utils import get_args_parser
 
     parser = get_args_parser()

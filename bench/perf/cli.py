@@ -111,15 +111,26 @@ def untimed_pair(field: str, integrator: str, overrides=(), *, every: bool) -> s
     return why
 
 
-def main(argv=None) -> int:
-    """``nvs-perf``: 0, or 2 with one line for a misused argument (before any dataset or field
-    is built)."""
+def parser():
+    """``nvs-perf``'s command line (its help: ``nvsbench.bench.config.help.FRONT``)."""
     from nvsbench.bench.config.entry import ArgParser
 
     ap = ArgParser(prog="nvs-perf", description=__doc__.splitlines()[0])
-    ap.add_argument("--fields", default=ALL_FIELDS)
-    ap.add_argument("--integrators", default=ALL_INTEGRATORS)
-    ap.add_argument("--scene", default="lego_truck")
+    ap.add_argument(
+        "--fields",
+        default=ALL_FIELDS,
+        help="comma-separated field configs (configs/field/); default: every field a sweep runs",
+    )
+    ap.add_argument(
+        "--integrators",
+        default=ALL_INTEGRATORS,
+        help="comma-separated integrator configs (configs/integrator/); default: every one",
+    )
+    ap.add_argument(
+        "--scene",
+        default="lego_truck",
+        help="the scene config whose training rays are timed (default %(default)s)",
+    )
     ap.add_argument("--steps", type=int, default=5, help="timed training steps per cell and round")
     ap.add_argument(
         "--repeats",
@@ -172,10 +183,24 @@ def main(argv=None) -> int:
         "(the first --fields / --integrators cell), interleaved rounds, paired ratio in "
         "reference units with its 95%% CI (bench/perf/ab.py)",
     )
-    ap.add_argument("--device", default="auto")
-    ap.add_argument("--threads", type=int, default=None)
-    ap.add_argument("--cache-dir", default=".cache/datasets")
-    ap.add_argument("-o", "--out", type=Path, default=Path("reports"))
+    ap.add_argument(
+        "--device", default="auto", help="cpu, cuda or auto (cuda when present, else cpu)"
+    )
+    ap.add_argument(
+        "--threads", type=int, default=None, help="torch threads (default: torch's own count)"
+    )
+    ap.add_argument(
+        "--cache-dir",
+        default=".cache/datasets",
+        help="where generated datasets are kept (default %(default)s)",
+    )
+    ap.add_argument(
+        "-o",
+        "--out",
+        type=Path,
+        default=Path("reports"),
+        help="folder for perf.csv and perf.md (default %(default)s)",
+    )
     ap.add_argument(
         "--set",
         action="append",
@@ -184,7 +209,13 @@ def main(argv=None) -> int:
         help="Hydra override applied to every cell, e.g. "
         "--set integrator.impl.n_density=32 (repeatable)",
     )
-    a = ap.parse_args(argv)
+    return ap
+
+
+def main(argv=None) -> int:
+    """``nvs-perf``: 0, or 2 with one line for a misused argument (before any dataset or field
+    is built)."""
+    a = parser().parse_args(argv)
     if not _arguments_ok(a):
         return 2
     device = resolve_device(a.device)

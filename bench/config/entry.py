@@ -15,7 +15,8 @@ sweep whose every cell is wrong, is refused before a dataset is generated; a cel
 only in combination is refused by the job itself (``nvs-bench`` records it as a failed cell and
 the sweep goes on), still before its dataset.
 
-:class:`ArgParser` is ``argparse``'s parser with a one-line error (``nvs-report``, ``nvs-perf``).
+:class:`ArgParser` is ``argparse``'s parser with a one-line error and the help layout of
+``nvsbench.bench.config.help`` (``nvs-report``, ``nvs-perf``).
 """
 
 from __future__ import annotations
@@ -28,12 +29,17 @@ from typing import NoReturn
 
 from omegaconf import DictConfig, OmegaConf
 
+from nvsbench.bench.config.help import FRONT, front_text, plain
+from nvsbench.bench.config.help import register_resolvers as register_help_resolvers
 from nvsbench.bench.config.schema import ConfigError, first_line, show
 from nvsbench.configs import CONFIG_DIR
 
 BASIC_SWEEPER = "hydra._internal.core_plugins.basic_sweeper.BasicSweeper"
 # Hydra flags after which the app does not run a job (help, printing the config, completion).
 NO_JOB_FLAGS = ("help", "hydra_help", "version", "cfg", "info", "shell_completion")
+# The flags an app with a ``verbose`` key reads as ``verbose=true`` (nvs-bench).
+VERBOSE_FLAGS = ("-v", "--verbose")
+LOG_LEVEL_RESOLVER = "log_level"
 # A check: the composed config of one job -> None, or ConfigError. ``here``: the job runs on
 # this machine (not through a remote launcher).
 Check = Callable[..., None]
@@ -46,7 +52,29 @@ def fail(prog: str, message: str, code: int = 2) -> NoReturn:
 
 
 class ArgParser(argparse.ArgumentParser):
-    """``argparse.ArgumentParser`` whose errors are one line (no usage block), exit status 2."""
+    """``argparse.ArgumentParser`` whose errors are one line (no usage block), exit status 2,
+    and whose help opens with the script's sentence, examples and subcommands
+    (``nvsbench.bench.config.help.FRONT``, by ``prog``) above the usage line, with no
+    reStructuredText markup in any text."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs["description"] = plain(kwargs.get("description"))
+        super().__init__(*args, **kwargs)
+
+    def add_argument(self, *args, **kwargs):
+        if "help" in kwargs:
+            kwargs["help"] = plain(kwargs["help"])
+        return super().add_argument(*args, **kwargs)
+
+    def format_help(self) -> str:
+        front = FRONT.get(self.prog)
+        if front is None:
+            return super().format_help()
+        description, self.description = self.description, None
+        try:
+            return front_text(self.prog, front) + super().format_help()
+        finally:
+            self.description = description
 
     def error(self, message: str) -> NoReturn:
         fail(self.prog, f"error: {message} (see {self.prog} --help)")
@@ -57,6 +85,7 @@ def hydra_preflight(prog: str, config_name: str, check: Check, argv: Sequence[st
     config is ``config_name``; exit 2 with one line on a misuse. Returns nothing when the
     command line is fine (or asks Hydra for help, a config printout or completion)."""
     argv = list(sys.argv[1:] if argv is None else argv)
+    register_help_resolvers()  # the app's --help lists its groups (configs/hydra/help/)
     from hydra._internal.utils import get_args_parser
 
     parser = get_args_parser()
@@ -213,6 +242,25 @@ def _close_keys(key: str, overrides: list[str], config_name: str) -> str:
     if close:
         return f" (did you mean {(parent + '.') if parent else ''}{close[0]}?)"
     return f" (keys of {parent or 'the top level'}: {', '.join(keys)})" if keys else ""
+
+
+def log_level(verbose) -> str:
+    """The logging level of a Hydra app's console and log file: ``INFO`` when ``verbose``
+    (Hydra's launch lines, third-party INFO lines), else ``WARNING`` (the
+    ``${log_level:${verbose}}`` resolver of ``configs/hydra/*_logging/bench.yaml``)."""
+    return "INFO" if verbose is True else "WARNING"
+
+
+def register_resolvers() -> None:
+    """Register ``${log_level:VERBOSE}`` (idempotent)."""
+    if not OmegaConf.has_resolver(LOG_LEVEL_RESOLVER):
+        OmegaConf.register_new_resolver(LOG_LEVEL_RESOLVER, log_level)
+
+
+def verbose_flag(argv: Sequence[str]) -> list[str]:
+    """``argv`` with the flag ``-v`` (or ``--verbose``) written as the override
+    ``verbose=true``."""
+    return ["verbose=true" if a in VERBOSE_FLAGS else a for a in argv]
 
 
 def refuse(prog: str, error: ConfigError) -> int:

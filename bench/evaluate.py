@@ -20,7 +20,7 @@ import numpy as np
 import torch
 from PIL import Image
 
-from nvsbench.bench import lpips_metric
+from nvsbench.bench import geometry, lpips_metric
 from nvsbench.bench.data import WHITE, RayBatch, composite_render
 from nvsbench.bench.metrics import PROTOCOL, UINT8_MAX, image_metrics, psnr, quantize_uint8
 from nvsbench.scenes.blender import sha256_file
@@ -141,12 +141,20 @@ def read_png(path: Path) -> np.ndarray:
 
 
 def evaluate_views(
-    field, integrator, data: RayBatch, out_dir: Path, chunk_rays: int = DEFAULT_CHUNK_RAYS
+    field,
+    integrator,
+    data: RayBatch,
+    out_dir: Path,
+    chunk_rays: int = DEFAULT_CHUNK_RAYS,
+    truth: geometry.GeometryTruth | None = None,
 ) -> dict:
     """Render, save and score every view of ``data`` under ``out_dir``.
 
     Writes ``render_XXX.png`` and ``gt_XXX.png`` (the white-composited ground truth, quantised the
     same way), and returns the metrics computed from the files read back, with their sha256.
+    The geometry figures (bench/geometry.py) come from the rendered depth and opacity against
+    ``truth`` (None: mask-based figures only), their arrays saved beside the PNGs; their
+    seconds are ``geometry_s``.
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -163,6 +171,13 @@ def evaluate_views(
         hashes[gt_path.name] = sha256_file(gt_path)
     metrics = _mean_metrics(per_view)
     metrics.update(add_lpips(per_view, out_dir))
+    t_geometry = time.perf_counter()
+    geo, geo_files = geometry.score_rendered(out_dir, rendered.depth, rendered.opacity, data, truth)
+    for m, g in zip(per_view, geo, strict=True):
+        m.update(g)
+    metrics.update(geometry.summary(geo, truth))
+    hashes.update({p.name: sha256_file(p) for p in geo_files})
+    geometry_s = time.perf_counter() - t_geometry
     metrics["per_view"] = per_view
     return {
         "metrics": metrics,
@@ -170,7 +185,8 @@ def evaluate_views(
         "density_evals_per_ray": rendered.density_evals_per_ray,
         "color_evals_per_ray": rendered.color_evals_per_ray,
         "files": hashes,
-        "protocol": PROTOCOL,
+        "protocol": {**PROTOCOL, "geometry": geometry.PROTOCOL},
+        "geometry_s": geometry_s,
     }
 
 

@@ -125,6 +125,7 @@ class Timing(TypedDict, total=False):
     curve_eval_s: float  # the anytime curve's checkpoint evaluations
     compile_s: float  # torch.compile before the training clock starts (compile=true), not train_s
     eval_s: float
+    geometry_s: float  # of eval_s: the geometry figures (bench/geometry.py)
     render_s_per_image: float
     total_s: float
 
@@ -137,6 +138,10 @@ class Metrics(TypedDict, total=False):
     lpips_net: str  # the backbone (alex | vgg) when lpips is a number
     lpips_weights: dict[str, str]  # sha256 of its backbone and linear-head weight files
     per_view: list[dict[str, float]]  # one {metric: value} per test view, in view order
+    # geometry (bench/geometry.py): depth_error, depth_within, opacity_error, floaters,
+    # surface_accuracy, surface_completeness (None where not computable), and why not
+    geometry_reason: str
+    surface_reason: str
 
 
 class EvalCounts(TypedDict):

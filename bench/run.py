@@ -29,6 +29,7 @@ from nvsbench.bench.config_schema import ConfigError, check_bench
 from nvsbench.bench.data import RayBatch, rays_from_images
 from nvsbench.bench.entry import hydra_preflight
 from nvsbench.bench.evaluate import checkpoint_steps, curve_pixels, evaluate_views, pixel_psnr
+from nvsbench.bench.geometry import PER_VIEW_KEYS, GeometryTruth, truth_from_dataset
 from nvsbench.bench.resources import (
     PeakMemory,
     pin_cpu_kernels,
@@ -113,6 +114,7 @@ class CellData:
     info: R.DatasetInfo
     curve_rays: RayBatch | None  # the fixed held-out pixels of the anytime curve
     curve_set: R.CurveSet | None
+    geometry: GeometryTruth | None = None  # the test views' depth and the mesh
 
 
 def resolve(cfg: DictConfig) -> Cell:
@@ -199,7 +201,8 @@ def load_data(cell: Cell) -> CellData:
         "files": R.short_file_digests(dataset.metadata),
     }
     curve_rays, curve_set = curve_data(cfg, dataset)
-    return CellData(train_rays, test_rays, info["aabb"], info, curve_rays, curve_set)
+    truth = truth_from_dataset(dataset, test_rays.image_shape[0])
+    return CellData(train_rays, test_rays, info["aabb"], info, curve_rays, curve_set, truth)
 
 
 def curve_data(cfg: DictConfig, dataset) -> tuple[RayBatch | None, R.CurveSet | None]:
@@ -329,6 +332,7 @@ def evaluate(cell: Cell, field_module, integrator, data: CellData, folder="rende
         data.test_rays.to(cell.device),
         cell.out / folder,
         chunk_rays=int(cell.cfg.eval.chunk_rays),
+        truth=data.geometry,
     )
 
 
@@ -356,6 +360,7 @@ def evaluate_also(cell: Cell, field_module, data: CellData) -> list[dict]:
                 "psnr": m["psnr"],
                 "ssim": m["ssim"],
                 "per_view": m["per_view"],
+                **{k: m.get(k) for k in PER_VIEW_KEYS},
                 "render_s_per_image": ev["render_s_per_image"],
                 "density_evals_per_ray": ev["density_evals_per_ray"],
                 "color_evals_per_ray": ev["color_evals_per_ray"],
@@ -432,6 +437,7 @@ def run_steps(cell: Cell) -> R.Record:
                 "evaluate", timed(timing, "eval_s", evaluate), cell, field_module, integrator, data
             )
             timing["render_s_per_image"] = ev["render_s_per_image"]
+            timing["geometry_s"] = ev["geometry_s"]  # of eval_s: the geometry figures' share
             if cell.cfg.eval.get("also_with"):
                 rec["also_rendered"] = step(
                     "evaluate-also", evaluate_also, cell, field_module, data

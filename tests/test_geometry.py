@@ -1,0 +1,201 @@
+"""Geometry metrics (bench/geometry.py) against the exact ground truth of a generated scene."""
+
+from __future__ import annotations
+
+import shutil
+
+import numpy as np
+import pytest
+import torch
+
+from nvsbench.bench import geometry as G
+from nvsbench.bench.data import rays_from_images
+from nvsbench.bench.evaluate import evaluate_views
+from nvsbench.scenes.blender import DEPTH_SUFFIX, MESH_FILE, METADATA_FILE, load_blender
+
+N_TEST = 2
+
+
+@pytest.fixture(scope="module")
+def brick(lego_brick_32):
+    """The 32 px lego_brick's test split, its rays and its geometry truth."""
+    test = lego_brick_32.split("test")
+    rays = rays_from_images(test.images, test.poses, test.focal, lego_brick_32.aabb)
+    return lego_brick_32, test, rays, G.truth_from_dataset(lego_brick_32, N_TEST)
+
+
+def _gt_points(test, k):
+    visible = (test.images[k, ..., 3] >= G.SURFACE_ALPHA) & (test.depths[k] > 0)
+    return G.back_project(test.depths[k], visible, test.poses[k], test.focal), visible
+
+
+def test_ground_truth_against_itself_gives_zero_everywhere(brick):
+    ds, test, _, truth = brick
+    for k in range(N_TEST):
+        alpha, depth = test.images[k, ..., 3], test.depths[k]
+        m = G.score_view(depth, alpha, depth, alpha, test.poses[k], test.focal, truth)
+        assert m["depth_error"] == 0.0 and m["depth_within"] == 1.0
+        assert m["opacity_error"] == 0.0 and m["floaters"] == 0.0
+        # the predicted points are the ground truth's: none of the visible mesh is missed
+        assert m["surface_completeness"] == 0.0
+        # ... and they lie on the mesh (the next test: within a pixel's footprint)
+        assert m["surface_accuracy"] < float(depth.max()) / test.focal
+
+
+def test_ground_truth_points_lie_on_the_mesh_within_a_pixel_footprint(brick):
+    from trimesh.proximity import closest_point
+
+    _, test, _, truth = brick
+    for k in range(N_TEST):
+        pts, visible = _gt_points(test, k)
+        assert len(pts) > 50
+        dist = closest_point(truth.mesh, pts)[1]
+        footprint = test.depths[k][visible] / test.focal  # one pixel's side at that depth
+        assert (dist <= footprint).all(), float((dist / footprint).max())
+        # a wrong camera convention (y not flipped) puts most of them off the surface
+        flipped = G.back_project(test.depths[k], visible[::-1], test.poses[k], test.focal)
+        assert np.mean(closest_point(truth.mesh, flipped)[1] > footprint) > 0.3
+
+
+@pytest.mark.parametrize("delta", [0.005, 0.02, -0.3])
+def test_a_depth_shifted_by_delta_gives_delta(brick, delta):
+    ds, test, _, truth = brick
+    alpha, depth = test.images[0, ..., 3], test.depths[0]
+    m = G.view_metrics(depth + delta, alpha, depth, alpha, truth.scale)
+    # float32 depths (~4 scene units): the sum's rounding is an ulp there, 4.8e-7
+    assert m["depth_error"] == pytest.approx(abs(delta), abs=1e-6)
+    tolerance = G.DEPTH_TOLERANCE * truth.scale  # 1 % of the box diagonal 2·√3
+    assert truth.scale == pytest.approx(2 * np.sqrt(3))
+    assert m["depth_within"] == (1.0 if abs(delta) <= tolerance else 0.0)
+    assert m["opacity_error"] == 0.0
+
+
+def test_a_floater_of_known_opacity_on_the_background_gives_that_opacity(brick):
+    _, test, _, truth = brick
+    alpha, depth = test.images[0, ..., 3], test.depths[0]
+    background = alpha == 0
+    assert background.sum() > 100
+    opacity = alpha.copy()
+    opacity[background] = 0.3  # a fog of opacity 0.3 everywhere on the background
+    m = G.view_metrics(depth, opacity, depth, alpha, truth.scale)
+    assert m["floaters"] == pytest.approx(0.3, rel=1e-6)
+    assert m["opacity_error"] == pytest.approx(0.3 * background.mean(), rel=1e-6)
+    # a floater on a quarter of the background: a quarter of it
+    opacity = alpha.copy()
+    bg = np.flatnonzero(background)
+    opacity.flat[bg[::4]] = 0.8
+    m = G.view_metrics(depth, opacity, depth, alpha, truth.scale)
+    assert m["floaters"] == pytest.approx(0.8 * len(bg[::4]) / len(bg), rel=1e-6)
+
+
+def test_opacity_normalised_ray_distance_becomes_depth_along_minus_z(brick):
+    _, test, rays, _ = brick
+    from nvsbench.methods.camera import Camera
+    from nvsbench.methods.integrators.splat import ray_distance_scale
+
+    h, w = test.height, test.width
+    dirs = rays.rays.directions.numpy().reshape(N_TEST, h, w, 3)
+    origins = rays.rays.origins.numpy().reshape(N_TEST, h, w, 3)
+    for k in range(N_TEST):
+        cos = G.ray_cosines(dirs[k], test.poses[k])
+        cam = Camera(torch.as_tensor(test.poses[k], dtype=torch.float32), test.focal, w, h)
+        np.testing.assert_allclose(cos.ravel(), 1 / ray_distance_scale(cam).numpy(), rtol=1e-6)
+        # a surface at distance t along each ray, rendered with opacity 0.4: Σwt = 0.4 t
+        t = np.full((h, w), 3.0) + np.linspace(0, 1, h * w).reshape(h, w)
+        z = G.normalised_depth(0.4 * t, np.full((h, w), 0.4), cos)
+        points = origins[k] + t[..., None] * dirs[k]
+        view = (points - test.poses[k][:3, 3]) @ test.poses[k][:3, :3]  # camera frame
+        np.testing.assert_allclose(z, -view[..., 2], rtol=1e-5)
+        back = G.back_project(z, np.ones((h, w), bool), test.poses[k], test.focal)
+        np.testing.assert_allclose(back, points.reshape(-1, 3), atol=1e-5)
+    # nothing rendered: the dataset's "no hit", 0
+    assert G.normalised_depth(np.zeros((2, 2)), np.zeros((2, 2)), np.ones((2, 2))).max() == 0
+
+
+def test_a_dataset_without_depth_gives_null_with_its_reason(brick, tmp_path):
+    ds = brick[0]
+    root = tmp_path / "elsewhere"
+    shutil.copytree(ds.root, root)
+    for p in root.rglob(f"*{DEPTH_SUFFIX}"):
+        p.unlink()
+    (root / MESH_FILE).unlink()
+    (root / METADATA_FILE).unlink()  # a Blender folder from elsewhere: no metadata either
+    other = load_blender(root)
+    truth = G.truth_from_dataset(other, N_TEST)
+    assert truth.depth is None and truth.mesh is None and "depth" in truth.reason
+    test = other.split("test")
+    alpha = test.images[0, ..., 3]
+    view = G.score_view(alpha, alpha, None, alpha, test.poses[0], test.focal, truth)
+    s = G.summary([view], truth)
+    assert s["depth_error"] is None and s["surface_accuracy"] is None
+    assert s["geometry_reason"] == truth.reason and "depth" in s["surface_reason"]
+    assert s["opacity_error"] == 0.0 and s["floaters"] == 0.0  # mask figures from its alpha
+    # a folder with depth but no mesh: depth figures, surface null with its reason
+    shutil.copytree(ds.root, tmp_path / "no_mesh")
+    (tmp_path / "no_mesh" / MESH_FILE).unlink()
+    t2 = G.truth_from_dataset(load_blender(tmp_path / "no_mesh"), N_TEST)
+    assert t2.depth is not None and MESH_FILE in t2.mesh_reason
+
+
+def _fields():
+    from nvsbench.methods.fields.gaussians import GaussianField
+    from nvsbench.methods.fields.plenoxels import Plenoxels
+    from nvsbench.methods.integrators.quadrature import Quadrature
+    from nvsbench.methods.integrators.splat import Splat
+
+    aabb = [[-1.0, -1.0, -1.0], [1.0, 1.0, 1.0]]
+    torch.manual_seed(0)
+    return {
+        "plenoxels-quadrature": (
+            Plenoxels(aabb, resolution=9, sh_degree=0, init_density=5.0),
+            Quadrature(32),
+        ),
+        "gaussians-splat": (GaussianField(aabb, n_init=200, sh_degree=0), Splat()),
+    }
+
+
+@pytest.mark.parametrize("name", ["plenoxels-quadrature", "gaussians-splat"])
+def test_every_integrator_saves_arrays_that_reproduce_its_figures(brick, tmp_path, name):
+    _, test, rays, truth = brick
+    field, integrator = _fields()[name]
+    ev = evaluate_views(field, integrator, rays, tmp_path, truth=truth)
+    m = ev["metrics"]
+    assert ev["protocol"]["geometry"]["name"] == G.PROTOCOL["name"]
+    assert 0 <= ev["geometry_s"]
+    for k in range(N_TEST):
+        saved = G.load_view_arrays(tmp_path, k)
+        assert all(a.shape == (test.height, test.width) for a in saved.values())
+        assert all(a.dtype == np.float32 for a in saved.values())
+        np.testing.assert_array_equal(saved["gt_depth"], test.depths[k])
+        np.testing.assert_array_equal(saved["gt_alpha"], test.images[k, ..., 3])
+        assert f"render_{k:03d}_depth.npy" in ev["files"]
+        for key in G.PER_VIEW_KEYS:
+            assert m["per_view"][k][key] is not None, key
+    again = G.recompute(tmp_path, test.poses[:N_TEST], test.focal, truth)
+    for key in G.PER_VIEW_KEYS:
+        assert again[key] == m[key], key
+        assert m[key] == pytest.approx(np.mean([v[key] for v in m["per_view"]]))
+    # the figures move when the saved arrays do: a tampered depth is seen
+    p = G.array_paths(tmp_path, 0)["pred_depth"]
+    np.save(p, np.load(p) + 0.5)
+    assert (
+        G.recompute(tmp_path, test.poses[:N_TEST], test.focal, truth)["depth_error"]
+        != (m["depth_error"])
+    )
+
+
+def test_without_truth_the_mask_figures_still_come_from_alpha(brick, tmp_path):
+    _, _, rays, _ = brick
+    field, integrator = _fields()["plenoxels-quadrature"]
+    m = evaluate_views(field, integrator, rays, tmp_path)["metrics"]
+    assert m["depth_error"] is None and m["geometry_reason"] == G.NO_TRUTH_REASON
+    assert m["opacity_error"] is not None and m["floaters"] is not None
+    assert not (tmp_path / "gt_000_depth.npy").exists()
+    assert (tmp_path / "gt_000_alpha.npy").exists()
+
+
+def test_subsampling_is_capped_and_fixed():
+    pts = np.arange(3 * 5000, dtype=float).reshape(5000, 3)
+    a, b = G.subsample(pts), G.subsample(pts)
+    assert len(a) <= G.SURFACE_POINTS and np.array_equal(a, b)
+    assert len(G.subsample(pts[:100])) == 100

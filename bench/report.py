@@ -29,6 +29,7 @@ from nvsbench.bench.report_figures import (
     plot_psnr_vs_time,
 )
 from nvsbench.bench.report_frame import budget_swept, load_frame
+from nvsbench.bench.report_geometry import geometry_section
 from nvsbench.bench.report_tables import (
     at_time_table,
     heat_frame,
@@ -412,6 +413,7 @@ def write_report(
         lines += _failed_lines(df)
         lines += _seed_study_lines(df)
     lines += _also_rendered_lines(records)
+    lines += geometry_section(records, fig_dir, out.parent)  # bench/report_geometry.py
     lines += _extra_lines(extra_sections)
     lines += cost_section(records)  # bench/report_cost.py: cost in reference units, speed-ups
     lines += published.published_section(df, records)  # per-scene papers' numbers, Kendall tau

@@ -163,31 +163,48 @@ def plot_psnr_vs_samples(df: pd.DataFrame, path: Path) -> None:
     _finish(fig, colours, path, "colour evaluations per ray (test, log2)", "test PSNR [dB]")
 
 
-def plot_heatmap(heat: pd.DataFrame, path: Path) -> bool:
+# How the heat map reads a metric: its column, number format, colour-scale span at least,
+# colour-bar label and title; PSNR's by default (higher is better).
+PSNR_HEAT = {
+    "value": "psnr",
+    "fmt": ".2f",
+    "span": 1.0,
+    "label": "Δ PSNR to the field's best [dB]",
+    "title": "test PSNR per field × integrator (★ best, ≈ CI cannot separate)",
+    "lower_is_better": False,
+}
+
+
+def plot_heatmap(heat: pd.DataFrame, path: Path, spec: dict = PSNR_HEAT) -> bool:
     """Field (rows) × integrator (columns): colour = Δ PSNR to the field's best (0 brightest),
-    text = PSNR and Δ; ★ the best, ≈ where the paired CI cannot separate it from the best."""
+    text = PSNR and Δ; ★ the best, ≈ where the paired CI cannot separate it from the best.
+    Another metric's map by its ``spec`` (:data:`PSNR_HEAT`'s keys); where lower is better the
+    colour is −Δ, so the best is brightest there too."""
     if heat.empty:
         return False
     plt = _plt()
+    value, fmt = spec["value"], spec["fmt"]
+    sign = -1.0 if spec["lower_is_better"] else 1.0
     fields, integs = sorted(heat.field.unique()), sorted(heat.integrator.unique())
     delta = np.full((len(fields), len(integs)), np.nan)
     fig, ax = plt.subplots(figsize=(1.05 * len(integs) + 1.8, 0.5 * len(fields) + 1.4))
-    for r in heat.itertuples():
-        delta[fields.index(r.field), integs.index(r.integrator)] = r.delta
-    lo = min(-1.0, float(np.nanmin(delta)))
+    for r in heat.to_dict("records"):
+        delta[fields.index(r["field"]), integs.index(r["integrator"])] = sign * r["delta"]
+    lo = min(-spec["span"], float(np.nanmin(delta)))
     im = ax.imshow(delta, cmap="viridis", vmin=lo, vmax=0.0, aspect="auto")
-    for r in heat.itertuples():
-        i, j = fields.index(r.field), integs.index(r.integrator)
-        mark = " ★" if r.best else (" ≈" if r.tie else "")
-        text = f"{r.psnr:.2f}{mark}\n{r.delta:+.2f}" if not r.best else f"{r.psnr:.2f}{mark}\nbest"
-        dark = r.delta < lo + 0.55 * (0 - lo)
+    for r in heat.to_dict("records"):
+        i, j = fields.index(r["field"]), integs.index(r["integrator"])
+        mark = " ★" if r["best"] else (" ≈" if r["tie"] else "")
+        v = format(r[value], fmt)
+        text = f"{v}{mark}\n{r['delta']:+{fmt}}" if not r["best"] else f"{v}{mark}\nbest"
+        dark = sign * r["delta"] < lo + 0.55 * (0 - lo)
         ax.text(j, i, text, ha="center", va="center", fontsize=7, color="white" if dark else "k")
     ax.set_xticks(range(len(integs)), integs, rotation=30, ha="right", fontsize=8)
     ax.set_yticks(range(len(fields)), fields, fontsize=8)
     cb = fig.colorbar(im, ax=ax, fraction=0.04, pad=0.02)
-    cb.set_label("Δ PSNR to the field's best [dB]", fontsize=8)
+    cb.set_label(spec["label"], fontsize=8)
     cb.ax.tick_params(labelsize=7)
-    ax.set_title("test PSNR per field × integrator (★ best, ≈ CI cannot separate)", fontsize=9)
+    ax.set_title(spec["title"], fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)
@@ -318,7 +335,6 @@ def image_grid(df: pd.DataFrame, path: Path, n_views: int = GRID_VIEWS) -> bool:
     with the view's hardest region (the window where the field's cells err most) zoomed below
     and the per-pixel error map |render − gt| (magma, black 0 to bright
     :data:`ERROR_MAP_MAX`) under it."""
-    from PIL import Image
 
     cells = grid_cells(df)
     if cells.empty:
@@ -338,9 +354,15 @@ def image_grid(df: pd.DataFrame, path: Path, n_views: int = GRID_VIEWS) -> bool:
                 shown.append((cell_label(row, swept), [_load(p) for p in paths]))
         if shown:
             panels.append(_field_panel(str(field), shown, gts))
+    return stack_panels(panels, path)
+
+
+def stack_panels(panels: list, path: Path, sep: int = 10) -> bool:
+    """PIL panels stacked top to bottom on white, saved to ``path``; False for none."""
+    from PIL import Image
+
     if not panels:
         return False
-    sep = 10
     canvas = Image.new(
         "RGB",
         (max(p.width for p in panels), sum(p.height for p in panels) + sep * (len(panels) - 1)),

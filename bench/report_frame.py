@@ -67,9 +67,10 @@ def config_keys(df: pd.DataFrame) -> list[str]:
     return ["field", "integrator"] + (["n_color"] if budget_swept(df) else [])
 
 
-def pooled_per_view(g: pd.DataFrame) -> dict:
-    """``{(seed, view): psnr}`` over every seed's record of one configuration."""
+def pooled_per_view(g: pd.DataFrame, column: str = "per_view") -> dict:
+    """``{(seed, view): psnr}`` (or the per-view map in ``column``) over every seed's record
+    of one configuration."""
     out: dict = {}
-    for pv in g.per_view:
+    for pv in g[column]:
         out.update(pv or {})
     return out

@@ -124,28 +124,32 @@ def within_noise_of_best(ok: pd.DataFrame) -> set[tuple[str, str]]:
     return marks
 
 
-def heat_frame(ok: pd.DataFrame) -> pd.DataFrame:
+def heat_frame(
+    ok: pd.DataFrame, value: str = "psnr", per_view: str = "per_view", lower_is_better=False
+) -> pd.DataFrame:
     """The field × integrator heat map's cells: ``field, integrator, psnr`` (mean over seeds),
     ``delta`` (PSNR minus the field's best integrator's, ≤ 0), ``best`` and ``tie`` (the paired
     95 % CI of the difference to the field's best contains 0, so the two are not separated),
-    ``seeds``."""
+    ``seeds``. Another metric: its column ``value`` (the frame's column of that name), its
+    per-view maps in ``per_view``; with ``lower_is_better`` the best is the lowest (Δ ≥ 0)."""
     rows = []
     for f, g in ok.groupby("field"):
-        means = g.groupby("integrator").psnr.mean().dropna()
+        means = g.groupby("integrator")[value].mean().dropna()
         if means.empty:
             continue
-        best = means.idxmax()
-        best_pv = pooled_per_view(g[g.integrator == best])
+        best = means.idxmin() if lower_is_better else means.idxmax()
+        best_pv = pooled_per_view(g[g.integrator == best], per_view)
         for integ, m in means.items():
             tie = False
             if integ != best:
-                a, b = V.paired_samples(best_pv, pooled_per_view(g[g.integrator == integ]))
+                other = pooled_per_view(g[g.integrator == integ], per_view)
+                a, b = V.paired_samples(best_pv, other)
                 tie = bool(len(a)) and V.compare(a, b).verdict == V.NO_DIFFERENCE
             rows.append(
                 {
                     "field": f,
                     "integrator": integ,
-                    "psnr": float(m),
+                    value: float(m),
                     "delta": float(m - means[best]),
                     "best": integ == best,
                     "tie": tie,
@@ -153,22 +157,23 @@ def heat_frame(ok: pd.DataFrame) -> pd.DataFrame:
                 }
             )
     return pd.DataFrame(
-        rows, columns=["field", "integrator", "psnr", "delta", "best", "tie", "seeds"]
+        rows, columns=["field", "integrator", value, "delta", "best", "tie", "seeds"]
     )
 
 
-def heat_table(heat: pd.DataFrame) -> str:
+def heat_table(heat: pd.DataFrame, value: str = "psnr", fmt: str = ".2f") -> str:
     """:func:`heat_frame` as markdown: a row per field, a column per integrator, each entry
-    ``PSNR (Δ to the row's best)``; the best in bold, ``≈`` where the CI cannot separate the
-    entry from the best."""
+    ``PSNR (Δ to the row's best)`` (or ``value``'s, formatted ``fmt``); the best in bold,
+    ``≈`` where the CI cannot separate the entry from the best."""
     integs = sorted(heat.integrator.unique())
     rows = []
     for f, g in heat.groupby("field"):
         row = {"field": f}
-        for r in g.itertuples():
-            row[r.integrator] = (
-                f"**{r.psnr:.2f}**" if r.best else f"{r.psnr:.2f} ({r.delta:+.2f})"
-            ) + (" ≈" if r.tie else "")
+        for r in g.to_dict("records"):
+            v, d = format(r[value], fmt), format(r["delta"], "+" + fmt)
+            row[r["integrator"]] = (f"**{v}**" if r["best"] else f"{v} ({d})") + (
+                " ≈" if r["tie"] else ""
+            )
         rows.append(row)
     t = pd.DataFrame(rows).reindex(columns=["field", *integs]).fillna("")
     return t.to_markdown(index=False, colalign=["left"] + ["right"] * len(integs))
@@ -217,12 +222,13 @@ def at_time_table(ok: pd.DataFrame, times: list[float]) -> str:
     return pd.DataFrame(rows).to_markdown(index=False)
 
 
-def comparison_columns(c) -> dict:
-    """A :class:`~nvsbench.bench.verdicts.Comparison` as table columns: pairs, ΔPSNR, 95 % CI."""
+def comparison_columns(c, label: str = "ΔPSNR", fmt: str = "+.2f") -> dict:
+    """A :class:`~nvsbench.bench.verdicts.Comparison` as table columns: pairs, ΔPSNR (or
+    ``label``'s Δ, formatted ``fmt``), 95 % CI."""
     return {
         "views × seeds": c.n,
-        "ΔPSNR (A − B)": f"{c.mean:+.2f}",
-        "95% CI": f"[{c.low:+.2f}, {c.high:+.2f}]",
+        f"{label} (A − B)": format(c.mean, fmt),
+        "95% CI": f"[{c.low:{fmt}}, {c.high:{fmt}}]",
     }
 
 

@@ -199,3 +199,87 @@ def test_subsampling_is_capped_and_fixed():
     a, b = G.subsample(pts), G.subsample(pts)
     assert len(a) <= G.SURFACE_POINTS and np.array_equal(a, b)
     assert len(G.subsample(pts[:100])) == 100
+
+
+# --- The report's geometry section, from synthetic records ---
+
+N_VIEWS = 6  # enough (view, seed) pairs for a verdict (bench.verdicts.MIN_PAIRS)
+
+
+def _geo_record(root, field, integ, psnr, depth_error, floaters, arrays=None, geometry=True):
+    """test_report's record, with per-view geometry figures (and, given ``arrays``, two tiny
+    saved views and their arrays for the grid)."""
+    import json
+
+    from PIL import Image
+    from test_report import make_record
+
+    from nvsbench.bench.results import write_json_atomic
+
+    rng = np.random.default_rng(len(field) + 7 * len(integ))
+    psnrs = [psnr + 0.1 * k + 0.01 * rng.random() for k in range(N_VIEWS)]
+    path = make_record(root, field, integ, float(np.mean(psnrs)), per_view=psnrs)
+    rec = json.loads(path.read_text())
+    if geometry:
+        for k, v in enumerate(rec["metrics"]["per_view"]):
+            v |= {key: 0.5 for key in G.PER_VIEW_KEYS}
+            v["depth_error"] = depth_error + 0.001 * k + 1e-4 * rng.random()
+            v["floaters"] = floaters + 0.001 * k + 1e-4 * rng.random()
+        pv = rec["metrics"]["per_view"]
+        rec["metrics"] |= {key: float(np.mean([v[key] for v in pv])) for key in G.PER_VIEW_KEYS}
+        rec["timing"] |= {"eval_s": 2.0, "geometry_s": 0.1}
+        rec["dataset"] = {"aabb": [[-1, -1, -1], [1, 1, 1]]}
+    write_json_atomic(path, rec)
+    if arrays is not None:
+        d = path.parent / "renders"
+        d.mkdir(parents=True)
+        for k in range(2):
+            img = np.full((8, 8, 3), 200, np.uint8)
+            Image.fromarray(img).save(d / f"gt_{k:03d}.png")
+            Image.fromarray(img // 2).save(d / f"render_{k:03d}.png")
+            G.save_view_arrays(d, k, arrays)
+
+
+def test_the_report_geometry_section_renders_from_synthetic_records(tmp_path):
+    from nvsbench.bench import report
+
+    results = tmp_path / "results"
+    alpha = np.zeros((8, 8), np.float32)
+    alpha[2:6, 2:6] = 1.0
+    arrays = {
+        "pred_depth": np.full((8, 8), 3.1, np.float32),
+        "pred_opacity": alpha,
+        "gt_depth": np.where(alpha > 0, 3.0, 0.0).astype(np.float32),
+        "gt_alpha": alpha,
+    }
+    # nerf: quadrature better in colour, worse in depth (an opposite verdict); both fewer floaters
+    _geo_record(results, "nerf", "quadrature", 25.0, 0.05, 0.01, arrays)
+    _geo_record(results, "nerf", "ours_trapezoid", 24.0, 0.02, 0.03, arrays)
+    _geo_record(results, "dvgo", "quadrature", 26.0, 0.04, 0.02, arrays)
+    _geo_record(results, "dvgo", "ours_trapezoid", 26.5, 0.01, 0.02, arrays)
+    _geo_record(results, "ngp", "quadrature", 26.0, 0, 0, geometry=False)  # an older record
+    out = tmp_path / "reports" / "toy.md"
+    assert report.main([str(results), "-o", str(out), "--html"]) == 0
+    text = out.read_text()
+    section = text[text.index("## Geometry") :]
+    assert "### Geometry: scene `toy`" in section
+    assert "1 ok record(s) carry no geometry" in section
+    assert "5.0 % of a cell's evaluation time" in section
+    # the depth heat map: the lowest in bold per field, Δ to it in brackets
+    for field in ("dvgo", "nerf"):
+        (line,) = [ln for ln in section.splitlines() if ln.startswith(f"| {field} ") and "**" in ln]
+        ours, quad = line.split("|")[2:4]  # columns in sorted order: ours_trapezoid, quadrature
+        assert ours.strip().startswith("**") and quad.strip().endswith("(+0.0300)")
+    # verdicts on depth error: on nerf, ours_trapezoid (A) is lower than quadrature (B): better
+    row = [
+        ln
+        for ln in section.splitlines()
+        if ln.startswith("| nerf") and "depth error" in ln and "ours_trapezoid" in ln
+    ]
+    assert len(row) == 1 and "| better" in row[0] and "| worse" in row[0] and "yes" in row[0]
+    assert "Opposite colour and geometry verdicts: 2 of" in section
+    files = out.parent / "toy_files"
+    assert (files / "toy_depth_heatmap.png").stat().st_size > 0
+    assert (files / "toy_geometry_grid.png").stat().st_size > 0
+    html = out.with_suffix(".html").read_text()
+    assert "Geometry: scene" in html and "toy_depth_heatmap.png" in html

@@ -15,8 +15,9 @@ record's ``protocol.geometry``):
 - **surface error**: the view's predicted points (``D̂`` back-projected where ``Ô ≥ 0.5``)
   against the mesh: accuracy, their mean distance to the mesh (trimesh's closest point);
   completeness, the mean distance of the visible mesh (the ground-truth depth back-projected
-  where ``α ≥ 0.5``) to the predicted points (a k-d tree). Each side is subsampled to at most
-  :data:`SURFACE_POINTS` points, evenly in pixel order (deterministic).
+  where ``α ≥ 0.5``) to the predicted points (a k-d tree). The points queried are subsampled
+  evenly in pixel order (deterministic): at most :data:`ACCURACY_POINTS` predicted points per
+  view (the mesh queries are the cost) and :data:`COMPLETENESS_POINTS` visible ones.
 
 Pure functions on arrays: every field and integrator is scored by the same calls from its
 rendered depth and opacity (bench/evaluate.py). A figure that cannot be computed is ``None``:
@@ -36,8 +37,11 @@ import numpy as np
 SURFACE_ALPHA = 0.5
 # Depth within this fraction of the scene's size (the scene box's diagonal) counts as right.
 DEPTH_TOLERANCE = 0.01
-# Surface error: at most this many points per view on each side (even stride in pixel order).
-SURFACE_POINTS = 1024
+# Surface error: at most this many points per view are queried (even stride in pixel order).
+# trimesh's closest-point queries dominate the geometry's cost (about 0.1 ms a point here; 1024
+# a view took 12 % of a 64 px dvgo x quadrature cell's evaluation); the k-d tree's are cheap.
+ACCURACY_POINTS = 256
+COMPLETENESS_POINTS = 1024
 
 PER_VIEW_KEYS = (
     "depth_error",
@@ -65,8 +69,9 @@ PROTOCOL = {
     "surface_completeness": "mean distance from the visible mesh (ground-truth depth "
     "back-projected where alpha >= 0.5) to the nearest predicted point (scipy cKDTree); "
     "infinite distance is not used: a view with no predicted point records null",
-    "subsampling": f"at most {SURFACE_POINTS} points per view and side, every k-th in "
-    "row-major pixel order (k = ceil(n / max)), deterministic",
+    "subsampling": f"at most {ACCURACY_POINTS} predicted points (accuracy) and "
+    f"{COMPLETENESS_POINTS} visible points (completeness) per view, every k-th in row-major "
+    "pixel order (k = ceil(n / max)), deterministic; completeness queries all predicted points",
     "summary": "each metric's mean over the test views that have it (per view in per_view)",
     "files": "render_XXX_depth.npy (D_pred), render_XXX_opacity.npy (O_pred), gt_XXX_depth.npy "
     "(the dataset's test depth), gt_XXX_alpha.npy (float32 [H, W]) beside the PNGs",
@@ -167,7 +172,7 @@ def back_project(depth: np.ndarray, mask: np.ndarray, c2w: np.ndarray, focal: fl
     return cam @ c2w[:3, :3].T + c2w[:3, 3]
 
 
-def subsample(points: np.ndarray, n_max: int = SURFACE_POINTS) -> np.ndarray:
+def subsample(points: np.ndarray, n_max: int) -> np.ndarray:
     """Every k-th row of ``points`` (``k = ceil(len / n_max)``): at most ``n_max``, fixed."""
     k = max(1, -(-len(points) // n_max))
     return points[::k]
@@ -206,15 +211,16 @@ def surface_error(pred_points: np.ndarray, gt_points: np.ndarray, mesh) -> dict:
     """Both directions of the Chamfer distance of one view: ``surface_accuracy`` (mean
     distance of ``pred_points [m, 3]`` to ``mesh``) and ``surface_completeness`` (mean
     distance of ``gt_points [k, 3]``, on the visible mesh, to the nearest of ``pred_points``);
-    each side subsampled (:func:`subsample`); None where a side has no point."""
+    the queried side subsampled (:func:`subsample`); None where a side has no point."""
     from scipy.spatial import cKDTree
     from trimesh.proximity import closest_point
 
     out = {"surface_accuracy": None, "surface_completeness": None}
     if len(pred_points):
-        out["surface_accuracy"] = float(np.mean(closest_point(mesh, subsample(pred_points))[1]))
+        queried = subsample(pred_points, ACCURACY_POINTS)
+        out["surface_accuracy"] = float(np.mean(closest_point(mesh, queried)[1]))
         if len(gt_points):
-            dist, _ = cKDTree(pred_points).query(subsample(gt_points))
+            dist, _ = cKDTree(pred_points).query(subsample(gt_points, COMPLETENESS_POINTS))
             out["surface_completeness"] = float(np.mean(dist))
     return out
 

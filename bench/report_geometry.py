@@ -92,11 +92,6 @@ def geometry_frame(records: list[dict]) -> tuple[pd.DataFrame, int]:
     return pd.DataFrame(rows), without
 
 
-def lower_is_better_verdict(c: V.Comparison) -> str:
-    """The verdict on A of a comparison of A − B in a figure where lower is better."""
-    return {V.BETTER: V.WORSE, V.WORSE: V.BETTER}.get(c.verdict, c.verdict)
-
-
 def means_table(g: pd.DataFrame) -> str:
     """Each configuration's geometry figures, the mean over seeds (PSNR beside them)."""
     cols = ["psnr", *G.PER_VIEW_KEYS]
@@ -121,7 +116,7 @@ def paired_geometry(g: pd.DataFrame) -> list[dict]:
             if not len(a):
                 continue
             c = V.compare(a, b)
-            verdict = lower_is_better_verdict(c)
+            verdict = V.lower_is_better_verdict(c)
             rows.append(
                 {
                     same: value,

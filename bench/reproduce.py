@@ -20,6 +20,7 @@ from __future__ import annotations
 import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
+from dataclasses import field as dataclass_field
 from pathlib import Path
 
 import numpy as np
@@ -69,6 +70,8 @@ RUN_KEYS = {
 }
 EXACT, INSIDE, OUTSIDE = "exact", "inside noise", "OUTSIDE noise"
 HOLDS, CHANGED, REVERSED = "holds", "CHANGED", "REVERSED"
+# The geometry figures whose paired verdicts are rechecked (bench/geometry.py; lower is better).
+GEOMETRY_VERDICTS = ("depth_error", "floaters")
 
 
 # --- Matching cells ---
@@ -195,8 +198,9 @@ def cell_diffs(ref: dict[str, dict], new: dict[str, dict], tol=None) -> list[Cel
 # --- Verdicts ---
 
 
-def _frame(records: list[dict]) -> pd.DataFrame:
-    """One row per ok record: what the report's paired comparisons group and pair on."""
+def _frame(records: list[dict], metric: str = "psnr") -> pd.DataFrame:
+    """One row per ok record: what the report's paired comparisons group and pair on (the
+    per-view ``metric``, PSNR unless named; views without it are left out)."""
     rows = []
     for r in records:
         if r["status"] != STATUS_OK:
@@ -211,7 +215,9 @@ def _frame(records: list[dict]) -> pd.DataFrame:
                 "n_color": ((r.get("config") or {}).get("integrator") or {}).get("n_color"),
                 "seed": r["seed"],
                 "key": match_key(r),
-                "per_view": {(r["seed"], i): v["psnr"] for i, v in enumerate(pv) if "psnr" in v},
+                "per_view": {
+                    (r["seed"], i): v[metric] for i, v in enumerate(pv) if v.get(metric) is not None
+                },
             }
         )
     return pd.DataFrame(rows)
@@ -244,14 +250,17 @@ def _outcome(ref: str, new: str) -> str:
     return CHANGED
 
 
-def verdict_checks(ref_records: list[dict], new_by_key: dict[str, dict]) -> list[VerdictCheck]:
+def verdict_checks(
+    ref_records: list[dict], new_by_key: dict[str, dict], metric: str = "psnr"
+) -> list[VerdictCheck]:
     """Every paired comparison of the reference (as its report makes them: per scene and budget,
     within each colour budget when one was swept), and the same pair's on the rerun's matching
-    cells, over the (seed, view) pairs the rerun has."""
-    ref = _frame(ref_records)
+    cells, over the (seed, view) pairs the rerun has; on PSNR, or on the per-view ``metric``
+    (a reference without it gives none)."""
+    ref = _frame(ref_records, metric)
     if ref.empty:
         return []
-    new = _frame(list(new_by_key.values()))
+    new = _frame(list(new_by_key.values()), metric)
     new_pv = dict(zip(new.key, new.per_view, strict=True)) if not new.empty else {}
     out = []
     for (scene, budget), sg in ref.groupby(["scene", "budget"], sort=True):
@@ -350,10 +359,12 @@ class Check:
     only_new: list[str]
     failed: list[str]  # matched cells failed on a side
     lines: list[str]
+    geometry: list[VerdictCheck] = dataclass_field(default_factory=list)  # on GEOMETRY_VERDICTS
 
     @property
     def exit_status(self) -> int:
-        return 1 if any(v.outcome in (CHANGED, REVERSED) for v in self.verdicts) else 0
+        checks = self.verdicts + self.geometry
+        return 1 if any(v.outcome in (CHANGED, REVERSED) for v in checks) else 0
 
 
 def _f(x: float, fmt: str) -> str:
@@ -378,7 +389,8 @@ def check(ref: Side, new: Side, tol: tuple[float, float] | None = None) -> Check
         if STATUS_OK != rk[k]["status"] or nk[k]["status"] != STATUS_OK
     ]
     cells = cell_diffs(rk, nk, tol)
-    verdicts = verdict_checks(list(rk.values()), {k: nk[k] for k in common})
+    common_new = {k: nk[k] for k in common}
+    verdicts = verdict_checks(list(rk.values()), common_new)
 
     lines = [f"# Reproduction check: {new.label} against {ref.label}", ""]
     prov = provenance_lines(ref, new)
@@ -463,16 +475,59 @@ def check(ref: Side, new: Side, tol: tuple[float, float] | None = None) -> Check
         cols = ["where", "field", "integrator"] + [c for c in t.columns if c not in V.KEYS][1:]
         t = t.reindex(columns=cols).astype(object).fillna("")
         lines += [t.to_markdown(index=False, disable_numparse=True), ""]
-    return Check(cells, verdicts, only_ref, only_new, failed, lines)
+    geometry = [
+        (m, v) for m in GEOMETRY_VERDICTS for v in verdict_checks(list(rk.values()), common_new, m)
+    ]
+    lines += geometry_verdict_lines(geometry)
+    return Check(cells, verdicts, only_ref, only_new, failed, lines, [v for _, v in geometry])
+
+
+def geometry_verdict_lines(checks: list[tuple[str, VerdictCheck]]) -> list[str]:
+    """The geometry verdicts' section (lower is better: A is better where A − B < 0), or the
+    line that the reference carries no geometry (records written before it)."""
+    vn = {s: sum(v.outcome == s for _, v in checks) for s in (HOLDS, CHANGED, REVERSED)}
+    missing = sum(v.outcome == "not in rerun" for _, v in checks)
+    head = "## Verdicts of the reference's geometry comparisons"
+    if not checks:
+        return [head, "", "Geometry not in the reference (its records carry no geometry).", ""]
+    rows = [
+        {
+            "where": v.context,
+            "figure": metric,
+            v.same: v.value,
+            "A": v.a,
+            "B": v.b,
+            "reference Δ [95% CI]": f"{v.ref.mean:+.4f} [{v.ref.low:+.4f}, {v.ref.high:+.4f}]",
+            "reference: A is": V.lower_is_better_verdict(v.ref),
+            "rerun Δ [95% CI]": "–"
+            if v.new is None
+            else f"{v.new.mean:+.4f} [{v.new.low:+.4f}, {v.new.high:+.4f}]",
+            "rerun: A is": "–" if v.new is None else V.lower_is_better_verdict(v.new),
+            "verdict": v.outcome,
+        }
+        for metric, v in checks
+    ]
+    t = pd.DataFrame(rows)
+    cols = ["where", "figure", "field", "integrator"]
+    t = t.reindex(columns=cols + [c for c in t.columns if c not in cols])
+    return [
+        f"{head} ({len(checks)}: {vn[HOLDS]} hold, {vn[CHANGED]} changed, {vn[REVERSED]} "
+        f"reversed, {missing} not in the rerun)",
+        "",
+        t.astype(object).fillna("").to_markdown(index=False, disable_numparse=True),
+        "",
+    ]
 
 
 def summary(c: Check) -> str:
     n = {s: sum(x.status == s for x in c.cells) for s in (EXACT, INSIDE, OUTSIDE)}
-    bad = [v for v in c.verdicts if v.outcome in (CHANGED, REVERSED)]
+    bad = [v for v in c.verdicts + c.geometry if v.outcome in (CHANGED, REVERSED)]
     head = (
         f"[nvs-report compare] {len(c.cells)} cells: {n[EXACT]} exact, {n[INSIDE]} inside noise, "
         f"{n[OUTSIDE]} outside; only in reference {len(c.only_ref)}, only in rerun "
-        f"{len(c.only_new)}; {len(c.verdicts)} verdicts, "
+        f"{len(c.only_new)}; {len(c.verdicts)} verdicts"
+        + (f" and {len(c.geometry)} on geometry" if c.geometry else "")
+        + ", "
         + (
             f"{len(bad)} do not hold: "
             + "; ".join(

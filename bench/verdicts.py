@@ -101,6 +101,12 @@ class Comparison:
         return NO_DIFFERENCE
 
 
+def lower_is_better_verdict(c: Comparison) -> str:
+    """The verdict on A of a comparison of A − B in a figure where lower is better (depth
+    error, floaters): better where the interval lies below 0."""
+    return {BETTER: WORSE, WORSE: BETTER}.get(c.verdict, c.verdict)
+
+
 def compare(a, b, paired: bool = True, confidence: float = CONFIDENCE) -> Comparison:
     """Mean of ``a - b`` with a bootstrap confidence interval (``scipy.stats.bootstrap``, BCa).
 

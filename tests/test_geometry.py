@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -196,9 +197,9 @@ def test_without_truth_the_mask_figures_still_come_from_alpha(brick, tmp_path):
 
 def test_subsampling_is_capped_and_fixed():
     pts = np.arange(3 * 5000, dtype=float).reshape(5000, 3)
-    a, b = G.subsample(pts), G.subsample(pts)
-    assert len(a) <= G.SURFACE_POINTS and np.array_equal(a, b)
-    assert len(G.subsample(pts[:100])) == 100
+    a, b = G.subsample(pts, 256), G.subsample(pts, 256)
+    assert len(a) <= 256 and np.array_equal(a, b) and len(a) == 250  # every 20th of 5000
+    assert len(G.subsample(pts[:100], 256)) == 100
 
 
 # --- The report's geometry section, from synthetic records ---
@@ -283,3 +284,58 @@ def test_the_report_geometry_section_renders_from_synthetic_records(tmp_path):
     assert (files / "toy_geometry_grid.png").stat().st_size > 0
     html = out.with_suffix(".html").read_text()
     assert "Geometry: scene" in html and "toy_depth_heatmap.png" in html
+
+
+# --- nvs-report export / compare carry the geometry and recheck its verdicts ---
+
+
+def _with_geometry(root, flip: bool = False):
+    """test_reproduce's four cells with per-view depth error and floaters: depth error falls
+    with PSNR (``flip``: nerf's two integrators swap depth errors, reversing their verdict)."""
+    import json
+
+    from test_reproduce import BASE, results
+
+    from nvsbench.bench.results import find_records, write_json_atomic
+
+    results(root)
+    for rec in find_records(root)[0]:
+        key = (rec["field"], rec["integrator"])
+        if flip and rec["field"] == "nerf":
+            key = ("nerf", "quadrature" if rec["integrator"] != "quadrature" else "ours_trapezoid")
+        path = Path(rec.pop("_dir")) / "result.json"
+        for k, v in enumerate(rec["metrics"]["per_view"]):
+            v["depth_error"] = 1.0 / BASE[key][k]
+            v["floaters"] = 0.01 * (k + 1) + (0.05 if rec["integrator"] == "quadrature" else 0)
+        write_json_atomic(path, rec)
+        json.loads(path.read_text())  # still a record
+    return root
+
+
+def test_export_and_compare_recheck_the_geometry_verdicts(tmp_path):
+    from test_reproduce import results, run_compare
+
+    from nvsbench.bench import report
+
+    ref = _with_geometry(tmp_path / "ref")
+    ref_file = tmp_path / "ref.records.json.gz"
+    assert report.main(["export", str(ref), str(ref_file)]) == 0
+    # an identical rerun: every geometry verdict holds
+    rc, out, _ = run_compare(str(ref_file), str(_with_geometry(tmp_path / "same")))
+    assert rc == 0, out
+    assert "geometry comparisons (8: 8 hold, 0 changed, 0 reversed" in out
+    assert "4 verdicts and 8 on geometry, all hold" in out
+    # nerf's integrators swap depth errors: that depth verdict reverses, the exit status says so
+    rc, out, _ = run_compare(str(ref_file), str(_with_geometry(tmp_path / "flip", flip=True)))
+    assert rc == 1
+    (line,) = [
+        ln
+        for ln in out.splitlines()
+        if "| depth_error" in ln and "| nerf" in ln and "REVERSED" in ln
+    ]
+    assert "| better" in line and "| worse" in line
+    # an older reference (no geometry) still loads: geometry simply not in it
+    old = tmp_path / "old.records.json.gz"
+    assert report.main(["export", str(results(tmp_path / "old")), str(old)]) == 0
+    rc, out, _ = run_compare(str(old), str(tmp_path / "same"))
+    assert rc == 0 and "Geometry not in the reference" in out

@@ -185,6 +185,46 @@ def test_every_integrator_saves_arrays_that_reproduce_its_figures(brick, tmp_pat
     )
 
 
+def _integrator(name: str):
+    from hydra.utils import instantiate
+    from omegaconf import OmegaConf
+
+    from nvsbench.bench.catalog import CONFIG_DIR
+
+    return instantiate(OmegaConf.load(CONFIG_DIR / "integrator" / f"{name}.yaml").impl)
+
+
+def _all_integrators():
+    from nvsbench.bench.catalog import every
+
+    return every("integrator")
+
+
+@pytest.mark.parametrize("name", _all_integrators())
+def test_every_integrator_gives_depth_in_the_datasets_convention(brick, tmp_path, name):
+    """Gaussians pair with every integrator (the rasteriser and, as a density field, the ray
+    integrators): one field, every renderer, the same evaluation step, and each one's D̂ lies
+    where the scene box is along the camera's −Z (a ray distance left unconverted, or Σwt not
+    normalised, falls outside it at the box's edges and where the opacity is low)."""
+    from nvsbench.methods.fields.gaussians import GaussianField
+
+    _, test, rays, truth = brick
+    torch.manual_seed(0)
+    field = GaussianField([[-1.0] * 3, [1.0] * 3], n_init=40, sh_degree=0)
+    ev = evaluate_views(field, _integrator(name), rays, tmp_path, truth=truth)
+    m = ev["metrics"]
+    for key in ("depth_error", "depth_within", "opacity_error", "floaters"):
+        assert all(v[key] is not None for v in m["per_view"]), key
+    for k in range(N_TEST):
+        saved = G.load_view_arrays(tmp_path, k)
+        hit = saved["pred_opacity"] > 0.05
+        assert hit.any()
+        # the camera's distance to the box's centre bounds where anything in the box can be
+        dist = float(np.linalg.norm(test.poses[k][:3, 3]))
+        z = saved["pred_depth"][hit]
+        assert (z > dist - np.sqrt(3)).all() and (z < dist + np.sqrt(3)).all()
+
+
 def test_without_truth_the_mask_figures_still_come_from_alpha(brick, tmp_path):
     _, _, rays, _ = brick
     field, integrator = _fields()["plenoxels-quadrature"]

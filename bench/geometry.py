@@ -299,7 +299,8 @@ def score_views(
     truth: GeometryTruth | None,
 ) -> tuple[list[dict], list[Path]]:
     """Normalise, save and score every view (``[n, H, W]`` arrays; ``poses [n, 4, 4]``); the
-    figures come from the arrays exactly as saved. Returns ``(per_view figures, files)``."""
+    figures come from the float32 arrays exactly as saved (``.npy`` is lossless: :func:`recompute`
+    from the files gives them). Returns ``(per_view figures, files)``."""
     truth = known(truth)
     per_view, files = [], []
     for k in range(len(opacity)):
@@ -310,7 +311,7 @@ def score_views(
             "gt_alpha": np.asarray(gt_alpha[k], np.float32),
         }
         files += save_view_arrays(out_dir, k, arrays)
-        saved = load_view_arrays(out_dir, k)
+        saved = {n: None if a is None else np.asarray(a, np.float32) for n, a in arrays.items()}
         per_view.append(score_view(**saved, c2w=poses[k], focal=focal, truth=truth))
     return per_view, files
 

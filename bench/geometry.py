@@ -51,8 +51,6 @@ PER_VIEW_KEYS = (
     "surface_accuracy",
     "surface_completeness",
 )
-# Lower is better for all of them but the depth share.
-HIGHER_IS_BETTER = {"depth_within"}
 
 PROTOCOL = {
     "name": "nvsbench-geometry-v1",

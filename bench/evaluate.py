@@ -176,7 +176,7 @@ def evaluate_views(
     for m, g in zip(per_view, geo, strict=True):
         m.update(g)
     metrics.update(geometry.summary(geo, truth))
-    hashes.update({p.name: sha256_file(p) for p in geo_files})
+    hashes.update(geo_files)
     geometry_s = time.perf_counter() - t_geometry
     metrics["per_view"] = per_view
     return {

@@ -8,8 +8,10 @@ record's ``protocol.geometry``):
   (``t`` the distance along the unit ray), converted to the dataset's convention, the distance
   along the camera's −Z axis: ``z = t · (d · (−z_cam))`` for the unit ray direction ``d``;
   ``0`` where nothing is rendered (``Σ wᵢ = 0``), the dataset's "no hit".
-- **depth error**: mean ``|D̂ − D|`` over the pixels whose ground-truth alpha is ≥ 0.5, and the
-  share of them within :data:`DEPTH_TOLERANCE` of the scene's size (the scene box's diagonal).
+- **depth error**: mean ``|D̂ − D|`` over the pixels whose ground-truth alpha is ≥ 0.5 and
+  whose ground truth has a depth (``D > 0``: a pixel covered at its edge can have its centre
+  ray miss), and the share of them within :data:`DEPTH_TOLERANCE` of the scene's size (the
+  scene box's diagonal).
 - **opacity error**: mean ``|Ô − α|`` over all pixels.
 - **floaters**: mean ``Ô`` over the pixels whose ground-truth alpha is 0.
 - **surface error**: the view's predicted points (``D̂`` back-projected where ``Ô ≥ 0.5``)
@@ -38,9 +40,10 @@ SURFACE_ALPHA = 0.5
 # Depth within this fraction of the scene's size (the scene box's diagonal) counts as right.
 DEPTH_TOLERANCE = 0.01
 # Surface error: at most this many points per view are queried (even stride in pixel order).
-# trimesh's closest-point queries dominate the geometry's cost (about 0.1 ms a point here; 1024
-# a view took 12 % of a 64 px dvgo x quadrature cell's evaluation); the k-d tree's are cheap.
-ACCURACY_POINTS = 256
+# trimesh's closest-point queries dominate the geometry's cost (1024 a view took 12 % of a 64 px
+# dvgo x quadrature cell's evaluation, 256 two thirds of the geometry's time in a 32 px plenoxels
+# x quadrature one); the k-d tree's are cheap.
+ACCURACY_POINTS = 128
 COMPLETENESS_POINTS = 1024
 
 PER_VIEW_KEYS = (
@@ -57,7 +60,8 @@ PROTOCOL = {
     "depth": "rendered depth normalised by rendered opacity, sum(w*t)/sum(w) with t the distance "
     "along the unit ray, converted to the dataset's convention (distance along the camera's -Z "
     "axis, scene units): z = t * dot(d, -z_cam); 0 where sum(w) = 0",
-    "depth_error": "mean |D_pred - D_gt| over pixels with ground-truth alpha >= 0.5",
+    "depth_error": "mean |D_pred - D_gt| over pixels with ground-truth alpha >= 0.5 and a "
+    "ground-truth depth (D_gt > 0: its centre ray hits)",
     "depth_within": f"share of those pixels with |D_pred - D_gt| <= {DEPTH_TOLERANCE} x scene "
     "size (the scene box's diagonal, dataset.aabb)",
     "opacity_error": "mean |O_pred - alpha| over all pixels",
@@ -198,8 +202,9 @@ def view_metrics(
         "depth_within": None,
     }
     if gt_depth is not None:
-        sel = a >= SURFACE_ALPHA
-        err = np.abs(np.asarray(pred_depth, np.float64) - np.asarray(gt_depth, np.float64))[sel]
+        d = np.asarray(gt_depth, np.float64)
+        sel = (a >= SURFACE_ALPHA) & (d > 0)
+        err = np.abs(np.asarray(pred_depth, np.float64) - d)[sel]
         out["depth_error"] = _mean(err)
         out["depth_within"] = _mean((err <= DEPTH_TOLERANCE * scale).astype(np.float64))
     return out
@@ -268,13 +273,19 @@ def array_paths(out_dir: Path, k: int) -> dict[str, Path]:
     }
 
 
-def save_view_arrays(out_dir: Path, k: int, arrays: dict) -> list[Path]:
-    """Write view ``k``'s arrays (float32 ``[H, W]``; a None entry is not written)."""
-    written = []
+def save_view_arrays(out_dir: Path, k: int, arrays: dict) -> dict[str, str]:
+    """Write view ``k``'s arrays (float32 ``[H, W]``; a None entry is not written) → each
+    written file's name and the sha256 of its bytes (hashed as written, not read back)."""
+    import hashlib
+    import io
+
+    written = {}
     for name, path in array_paths(out_dir, k).items():
         if arrays.get(name) is not None:
-            np.save(path, np.asarray(arrays[name], dtype=np.float32), allow_pickle=False)
-            written.append(path)
+            buf = io.BytesIO()
+            np.save(buf, np.asarray(arrays[name], dtype=np.float32), allow_pickle=False)
+            path.write_bytes(buf.getvalue())
+            written[path.name] = hashlib.sha256(buf.getvalue()).hexdigest()
     return written
 
 
@@ -298,9 +309,9 @@ def score_views(
 ) -> tuple[list[dict], list[Path]]:
     """Normalise, save and score every view (``[n, H, W]`` arrays; ``poses [n, 4, 4]``); the
     figures come from the float32 arrays exactly as saved (``.npy`` is lossless: :func:`recompute`
-    from the files gives them). Returns ``(per_view figures, files)``."""
+    from the files gives them). Returns ``(per_view figures, {file name: sha256})``."""
     truth = known(truth)
-    per_view, files = [], []
+    per_view, files = [], {}
     for k in range(len(opacity)):
         arrays = {
             "pred_depth": normalised_depth(depth_sum[k], opacity[k], cosines[k]),
@@ -308,7 +319,7 @@ def score_views(
             "gt_depth": None if truth.depth is None else truth.depth[k],
             "gt_alpha": np.asarray(gt_alpha[k], np.float32),
         }
-        files += save_view_arrays(out_dir, k, arrays)
+        files.update(save_view_arrays(out_dir, k, arrays))
         saved = {n: None if a is None else np.asarray(a, np.float32) for n, a in arrays.items()}
         per_view.append(score_view(**saved, c2w=poses[k], focal=focal, truth=truth))
     return per_view, files

@@ -351,12 +351,13 @@ def geometry_section(records: list[dict], fig_dir: Path, md_dir: Path) -> list[s
         "## Geometry",
         "",
         "Each test view scored on the scene's exact geometry (bench/geometry.py, protocol "
-        f"{G.PROTOCOL['name']}): depth error = mean |D̂ − D| where the ground truth's alpha ≥ "
-        "0.5, D̂ = Σwt / Σw the rendered depth normalised by the rendered opacity, along the "
-        f"camera's −Z; depth within 1 % = the share of those pixels within {G.DEPTH_TOLERANCE:g} "
-        "× the scene box's diagonal; opacity error = mean |Ô − α|; floaters = mean Ô where "
-        "α = 0; surface accuracy / completeness = mean distance of the back-projected D̂ (Ô ≥ "
-        "0.5) to the mesh / of the visible mesh to them, in scene units.",
+        f"{G.PROTOCOL['name']}): depth error = mean |D̂ − D| where the ground truth's alpha "
+        "≥ 0.5 and it has a depth, D̂ = Σwt / Σw the rendered depth normalised by the "
+        "rendered opacity, along the camera's −Z; depth within 1 % = the share of those "
+        f"pixels within {G.DEPTH_TOLERANCE:g} × the scene box's diagonal; opacity error = "
+        "mean |Ô − α|; floaters = mean Ô where α = 0; surface accuracy / completeness = mean "
+        "distance of the back-projected D̂ (Ô ≥ 0.5) to the mesh / of the visible mesh to "
+        "them, in scene units.",
         "",
     ]
     cost_line = _cost_line(frame)

@@ -12,7 +12,13 @@ import torch
 from nvsbench.bench import geometry as G
 from nvsbench.bench.data import rays_from_images
 from nvsbench.bench.evaluate import evaluate_views
-from nvsbench.scenes.blender import DEPTH_SUFFIX, MESH_FILE, METADATA_FILE, load_blender
+from nvsbench.scenes.blender import (
+    DEPTH_SUFFIX,
+    MESH_FILE,
+    METADATA_FILE,
+    load_blender,
+    sha256_file,
+)
 
 N_TEST = 2
 
@@ -69,6 +75,15 @@ def test_a_depth_shifted_by_delta_gives_delta(brick, delta):
     assert truth.scale == pytest.approx(2 * np.sqrt(3))
     assert m["depth_within"] == (1.0 if abs(delta) <= tolerance else 0.0)
     assert m["opacity_error"] == 0.0
+
+
+def test_a_covered_pixel_whose_centre_ray_misses_is_not_scored_on_depth():
+    alpha = np.array([[1.0, 0.6], [0.0, 1.0]], np.float32)
+    depth = np.array([[3.0, 0.0], [0.0, 4.0]], np.float32)  # (0, 1): covered, centre ray misses
+    pred = np.array([[3.5, 9.0], [0.0, 4.0]], np.float32)
+    m = G.view_metrics(pred, alpha, depth, alpha, 1.0)
+    assert m["depth_error"] == pytest.approx(0.25)  # (0.5 + 0) / 2: the missed pixel left out
+    assert m["depth_within"] == pytest.approx(0.5)
 
 
 def test_a_floater_of_known_opacity_on_the_background_gives_that_opacity(brick):
@@ -169,7 +184,8 @@ def test_every_integrator_saves_arrays_that_reproduce_its_figures(brick, tmp_pat
         assert all(a.dtype == np.float32 for a in saved.values())
         np.testing.assert_array_equal(saved["gt_depth"], test.depths[k])
         np.testing.assert_array_equal(saved["gt_alpha"], test.images[k, ..., 3])
-        assert f"render_{k:03d}_depth.npy" in ev["files"]
+        for p in G.array_paths(tmp_path, k).values():
+            assert ev["files"][p.name] == sha256_file(p)
         for key in G.PER_VIEW_KEYS:
             assert m["per_view"][k][key] is not None, key
     again = G.recompute(tmp_path, test.poses[:N_TEST], test.focal, truth)

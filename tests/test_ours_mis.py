@@ -1,7 +1,7 @@
 """ours_mis: the value of ours_unbiased, a density gradient that converges (issue 12).
 
 Analytic references: the closed-form colour and Jacobian of the 1D profiles
-(``Volume1DField.exact``), and the analytic gap term ΔJ (``bench.oned.study.gap_correction``).
+(``Volume1DField.exact``), and the analytic gap term ΔJ (``bench.oned.gap_correction``).
 """
 
 from __future__ import annotations

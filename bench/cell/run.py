@@ -41,6 +41,7 @@ from nvsbench.bench.records import claims, sweep
 from nvsbench.bench.records import results as R
 from nvsbench.bench.records.sweep import FAILED, SKIPPED, Outcome, first_line
 from nvsbench.bench.stats import cost
+from nvsbench.bench.stats.geometry import PER_VIEW_KEYS, GeometryTruth, truth_from_dataset
 from nvsbench.configs import CONFIG_DIR as CONFIG_ROOT
 from nvsbench.scenes import suite  # suite hook: ${nerf_synthetic_scenes:ROOT}, location_free
 
@@ -118,6 +119,7 @@ class CellData:
     info: R.DatasetInfo
     curve_rays: RayBatch | None  # the fixed held-out pixels of the anytime curve
     curve_set: R.CurveSet | None
+    geometry: GeometryTruth | None = None  # the test views' depth and the mesh
 
 
 def resolve(cfg: DictConfig) -> Cell:
@@ -205,7 +207,8 @@ def load_data(cell: Cell) -> CellData:
         "files": R.short_file_digests(dataset.metadata),
     }
     curve_rays, curve_set = curve_data(cfg, dataset)
-    return CellData(train_rays, test_rays, info["aabb"], info, curve_rays, curve_set)
+    truth = truth_from_dataset(dataset, test_rays.image_shape[0])
+    return CellData(train_rays, test_rays, info["aabb"], info, curve_rays, curve_set, truth)
 
 
 def curve_data(cfg: DictConfig, dataset) -> tuple[RayBatch | None, R.CurveSet | None]:
@@ -343,6 +346,7 @@ def evaluate(cell: Cell, field_module, integrator, data: CellData, folder="rende
         data.test_rays.to(cell.device),
         cell.out / folder,
         chunk_rays=int(cell.cfg.eval.chunk_rays),
+        truth=data.geometry,
     )
 
 
@@ -370,6 +374,7 @@ def evaluate_also(cell: Cell, field_module, data: CellData) -> list[dict]:
                 "psnr": m["psnr"],
                 "ssim": m["ssim"],
                 "per_view": m["per_view"],
+                **{k: m.get(k) for k in PER_VIEW_KEYS},
                 "render_s_per_image": ev["render_s_per_image"],
                 "density_evals_per_ray": ev["density_evals_per_ray"],
                 "color_evals_per_ray": ev["color_evals_per_ray"],
@@ -455,6 +460,7 @@ def run_steps(cell: Cell) -> R.Record:
                 "evaluate", timed(timing, "eval_s", evaluate), cell, field_module, integrator, data
             )
             timing["render_s_per_image"] = ev["render_s_per_image"]
+            timing["geometry_s"] = ev["geometry_s"]  # of eval_s: the geometry figures' share
             if cell.cfg.eval.get("also_with"):
                 rec["also_rendered"] = step(
                     "evaluate-also", evaluate_also, cell, field_module, data

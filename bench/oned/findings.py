@@ -1,6 +1,6 @@
 """What the 1D study's numbers show, in sentences: the findings ``nvs-oned``'s report
 (:mod:`nvsbench.bench.oned.report`) prints under its tables, computed from the headline means
-(:func:`nvsbench.bench.oned.study.headline`) and the SIGMA_FLOOR rows, never written by hand."""
+(:func:`nvsbench.bench.oned.headline`) and the SIGMA_FLOOR rows, never written by hand."""
 
 from __future__ import annotations
 

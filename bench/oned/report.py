@@ -228,8 +228,7 @@ def _gradient_lines(h_grad: pd.DataFrame, cfg, ns, order) -> list[str]:
         "a term ΔJ whatever N; ΔJ and `ours_mis`, which estimates it, are derived in the module",
         "docstring of `methods/integrators/ours_mis.py`. The row `ours_unbiased_dj` is",
         "ours_unbiased's Jacobian plus the analytic ΔJ of the profile's known gaps",
-        "(`bench.oned.study.gap_correction`; a 3D field declares no gaps, "
-        "so it is a 1D reference).",
+        "(`bench.oned.gap_correction`; a 3D field declares no gaps, so it is a 1D reference).",
         "",
         "Density-gradient error ‖J_est − J_exact‖_F / ‖J_exact‖_F (mean over seeds in train",
         "mode; ours_trapezoid: its one deterministic value):",

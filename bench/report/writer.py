@@ -29,6 +29,7 @@ from nvsbench.bench.report.figures import (
     plot_psnr_vs_time,
 )
 from nvsbench.bench.report.frame import budget_swept, load_frame
+from nvsbench.bench.report.geometry import geometry_section
 from nvsbench.bench.report.tables import (
     at_time_table,
     heat_frame,
@@ -416,6 +417,7 @@ def write_report(
         lines += _failed_lines(df)
         lines += _seed_study_lines(df)
     lines += _also_rendered_lines(records)
+    lines += geometry_section(records, fig_dir, out.parent)  # bench/report/geometry.py
     lines += _extra_lines(extra_sections)
     lines += cost_section(records)  # bench/report/cost.py: cost in reference units, speed-ups
     lines += published.published_section(df, records)  # per-scene papers' numbers, Kendall tau

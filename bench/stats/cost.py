@@ -107,7 +107,7 @@ def thread_scaling(at: int, threads: int, device: str | torch.device = "cpu", n:
     medians of ``n`` samples each, taken alternately in this process (the thread count restored
     after). With sleeping workers CPU time is work, which time-slicing does not stretch, so the
     ratio holds on a busy machine; it carries a constant measured at ``at`` threads on an idle
-    machine to ``threads`` (:func:`nvsbench.bench.budget.idle_reference_seconds`)."""
+    machine to ``threads`` (:func:`nvsbench.bench.cell.budget.idle_reference_seconds`)."""
     before = torch.get_num_threads()
     cpu = {at: [], threads: []}
     try:

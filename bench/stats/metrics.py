@@ -45,7 +45,7 @@ PROTOCOL = {
     "use_sample_covariance=False, data_range=1.0, channel_axis=-1), mean over channels",
     "lpips": "LPIPS v0.1 (Zhang et al. 2018; the lpips package's network, AlexNet backbone unless "
     "$NVSBENCH_LPIPS_NET says vgg) of the saved uint8 images on white, mapped to [-1, 1] as "
-    "2 * x / 255 - 1; only where its weights are on disk (bench/lpips_metric.py), never "
+    "2 * x / 255 - 1; only where its weights are on disk (bench/stats/lpips.py), never "
     "downloaded; otherwise null with the reason in metrics.lpips_reason",
 }
 

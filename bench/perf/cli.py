@@ -189,6 +189,7 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--cache-dir", default=".cache/datasets")
     ap.add_argument("-o", "--out", type=Path, default=Path("reports"))
+    ap.add_argument("--overwrite", action="store_true", help="write over a perf.md git tracks")
     ap.add_argument(
         "--set",
         action="append",
@@ -362,6 +363,10 @@ def _arguments_ok(a) -> bool:
             S.choice(*integrators, note="one of --integrators").check("--baseline", a.baseline)
         S.writable_dir("--cache-dir", a.cache_dir)
         S.writable_dir("--out", a.out)
+        from nvsbench.bench.report.overwrite import check_overwrite
+
+        if not (a.ab or a.reference):  # those write no table
+            check_overwrite("--out", [a.out / "perf.md", a.out / "perf.csv"], a.overwrite)
         # Each field with the first integrator, and the first field with each integrator.
         pairs = [(f, integrators[0]) for f in fields] + [(fields[0], i) for i in integrators[1:]]
         with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):

@@ -551,6 +551,7 @@ def export_main(argv: Sequence[str]) -> int:
     )
     ap.add_argument("results", type=Path, help="folder with result records (searched recursively)")
     ap.add_argument("out", type=Path, help="e.g. reports/quick.records.json.gz (.json: no gzip)")
+    ap.add_argument("--overwrite", action="store_true", help="write over an OUT that git tracks")
     a = ap.parse_args(list(argv))
     try:
         if not a.results.is_dir():
@@ -558,6 +559,9 @@ def export_main(argv: Sequence[str]) -> int:
         if not (a.out.name.endswith(".json.gz") or a.out.suffix == ".json"):
             raise S.ConfigError("OUT", a.out, "name it NAME.records.json.gz (or .json)")
         S.writable_file("OUT", a.out)
+        from nvsbench.bench.report.overwrite import check_overwrite
+
+        check_overwrite("OUT", [a.out], a.overwrite)
     except S.ConfigError as e:
         return refuse("nvs-report export", e)
     records, problems = find_records(a.results)

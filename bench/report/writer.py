@@ -1,6 +1,8 @@
 """``nvs-report RESULTS_DIR -o reports/NAME.md``: result records -> markdown tables and figures.
 
-Reads records only (never trains). Writes ``NAME.md`` and its figures in ``NAME_files/``:
+Reads records only (never trains). Writes ``NAME.md`` and its figures in ``NAME_files/``
+(without ``-o``: ``RESULTS_DIR/<its name>.md``, beside the records it reads; a file tracked by
+git is written over only with ``--overwrite``):
 per-scene field × integrator tables (PSNR, SSIM, train s, render ms per image, colour and
 density evaluations per ray, status), a PSNR-vs-train-time scatter, a PSNR-vs-colour-samples
 plot, an image grid (ground truth and every cell on the same test views), the seed-table
@@ -17,7 +19,7 @@ from pathlib import Path
 import pandas as pd
 
 from nvsbench.bench.records.reproduce import SUBCOMMANDS
-from nvsbench.bench.records.results import STATUS_OK
+from nvsbench.bench.records.results import STATUS_OK, find_records
 from nvsbench.bench.report.cost import cost_section
 from nvsbench.bench.report.figures import (
     ERROR_MAP_MAX,
@@ -29,6 +31,7 @@ from nvsbench.bench.report.figures import (
     plot_psnr_vs_time,
 )
 from nvsbench.bench.report.frame import budget_swept, load_frame
+from nvsbench.bench.report.overwrite import check_overwrite, tracked_paths
 from nvsbench.bench.report.tables import (
     at_time_table,
     heat_frame,
@@ -429,8 +432,16 @@ def write_report(
     return out, df, problems
 
 
+def report_paths(out: Path, html: bool = False) -> list[Path]:
+    """What writing the report ``out`` replaces: the markdown, its figures' folder, the page."""
+    out = Path(out)
+    return [out, out.parent / f"{out.stem}_files"] + ([out.with_suffix(".html")] if html else [])
+
+
 class ReportCallback:
-    """Hydra callback: write the report when a multirun ends and print its path."""
+    """Hydra callback: write the report when a multirun ends and print its path. A report in
+    ``out_dir`` that git tracks is written over only with ``overwrite``; else the report goes
+    into the results folder and the line printed says how to publish it."""
 
     def __init__(
         self,
@@ -439,13 +450,18 @@ class ReportCallback:
         extra_sections=None,
         at_times=None,
         html: bool = False,
+        overwrite: bool = False,
     ):
         self.name, self.out_dir, self.html = name, out_dir, bool(html)
+        self.overwrite = bool(overwrite)
         self.extra_sections = list(extra_sections or [])
         self.at_times = [float(t) for t in at_times] if at_times else None
 
     def on_multirun_end(self, config, **kwargs) -> None:
         out = Path(self.out_dir) / f"{self.name}.md"
+        kept = None if self.overwrite else next(iter(tracked_paths(report_paths(out))), None)
+        if kept is not None:
+            out = Path(config.results_dir) / f"{self.name}.md"
         path, df, _ = write_report(
             Path(config.results_dir),
             out,
@@ -456,6 +472,12 @@ class ReportCallback:
         )
         n_failed = int((df.status != STATUS_OK).sum()) if not df.empty else 0
         print(f"[nvs-report] {len(df)} cells, {n_failed} failed -> report: {path}")
+        if kept is not None:
+            print(
+                f"[nvs-report] {kept} is tracked by git and was left as it is; to replace it: "
+                f"nvs-report {config.results_dir} -o {Path(self.out_dir) / (self.name + '.md')} "
+                "--overwrite (or rerun with hydra.callbacks.report.overwrite=true)"
+            )
 
     # Hydra calls these too; nothing to do.
     def on_run_start(self, config, **kwargs): ...
@@ -480,7 +502,16 @@ def main(argv=None) -> int:
         "results_dir", type=Path, help="folder with result records (searched recursively)"
     )
     ap.add_argument(
-        "-o", "--out", type=Path, default=None, help="report path (default reports/<dir name>.md)"
+        "-o",
+        "--out",
+        type=Path,
+        default=None,
+        help="report path (default RESULTS_DIR/<its name>.md, beside the records)",
+    )
+    ap.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="write over a report (or its figures or page) that git tracks; refused without it",
     )
     ap.add_argument("--title", default=None)
     ap.add_argument(
@@ -513,7 +544,7 @@ def main(argv=None) -> int:
         "interactive curves and an image comparison (opens from disk, no network)",
     )
     a = ap.parse_args(argv)
-    out = a.out or Path("reports") / f"{a.results_dir.resolve().name}.md"
+    out = a.out or a.results_dir / f"{a.results_dir.resolve().name}.md"
     try:
         try:
             at_times = [float(t) for t in a.at_time.split(",")] if a.at_time else None
@@ -528,6 +559,11 @@ def main(argv=None) -> int:
             if not sec.is_file():
                 raise S.ConfigError("--section", sec, "no such file (a markdown section)")
         S.writable_file("--out", out)
+        check_overwrite("--out", report_paths(out, a.html), a.overwrite)
+        if not any(find_records(a.results_dir)):
+            raise S.ConfigError(
+                "results_dir", a.results_dir, "no result records in it (a sweep writes them)"
+            )
     except S.ConfigError as e:
         return refuse("nvs-report", e)
     path, df, problems = write_report(a.results_dir, out, a.title, a.section, at_times, html=a.html)

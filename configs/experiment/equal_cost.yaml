@@ -24,3 +24,4 @@ hydra:
       _target_: nvsbench.bench.report.writer.ReportCallback
       name: equal_cost
       out_dir: reports
+      overwrite: false   # a committed report is replaced only with hydra.callbacks.report.overwrite=true

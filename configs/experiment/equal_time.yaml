@@ -23,3 +23,4 @@ hydra:
       _target_: nvsbench.bench.report.writer.ReportCallback
       name: equal_time
       out_dir: reports
+      overwrite: false   # a committed report is replaced only with hydra.callbacks.report.overwrite=true

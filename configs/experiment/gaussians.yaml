@@ -28,3 +28,4 @@ hydra:
       name: gaussians
       at_times: [30, 60, 120, 300]   # 'PSNR at T s' tables from the anytime curves
       out_dir: reports
+      overwrite: false   # a committed report is replaced only with hydra.callbacks.report.overwrite=true

@@ -22,3 +22,4 @@ hydra:
       name: matrix
       at_times: [5, 10, 20]   # 'PSNR at T s' tables from the anytime curves
       out_dir: reports
+      overwrite: false   # a committed report is replaced only with hydra.callbacks.report.overwrite=true

@@ -36,3 +36,4 @@ hydra:
       _target_: nvsbench.bench.report.writer.ReportCallback
       name: nerf_synthetic
       out_dir: reports
+      overwrite: false   # a committed report is replaced only with hydra.callbacks.report.overwrite=true

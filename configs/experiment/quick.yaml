@@ -24,5 +24,6 @@ hydra:
       name: quick
       at_times: [5, 10, 20]   # 'PSNR at T s' tables from the anytime curves
       out_dir: reports
+      overwrite: true    # the main job regenerates the committed reports/quick.md by design
       extra_sections: [reports/perf.md]   # the nvs-perf section, included when present
       html: true              # + reports/quick.html (bench/report/html.py)

@@ -19,3 +19,4 @@ hydra:
       name: rvs_grids
       at_times: [20, 60, 120, 180]   # 'PSNR at T s' tables from the anytime curves
       out_dir: reports
+      overwrite: false   # a committed report is replaced only with hydra.callbacks.report.overwrite=true

@@ -20,4 +20,5 @@ hydra:
       name: rvs_nerf
       at_times: [10, 30, 60]   # 'PSNR at T s' tables from the anytime curves
       out_dir: reports
+      overwrite: false   # a committed report is replaced only with hydra.callbacks.report.overwrite=true
       extra_sections: [reports/rvs_nerf_step.md]   # the interleaved nvs-perf step times

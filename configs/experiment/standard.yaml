@@ -24,3 +24,4 @@ hydra:
       name: standard
       at_times: [10, 30, 60]   # 'PSNR at T s' tables from the anytime curves
       out_dir: reports
+      overwrite: false   # a committed report is replaced only with hydra.callbacks.report.overwrite=true

@@ -105,10 +105,10 @@ def run_compare(*args: str) -> tuple[int, str, str]:
 
 def test_identical_rerun_every_cell_exact_every_verdict_holds(tmp_path):
     ref, new = results(tmp_path / "ref"), results(tmp_path / "new", threads=1, device="cuda")
-    rc, out, err = run_compare(str(ref), str(new))
+    rc, out, err = run_compare(str(ref), str(new), "--full")
     assert rc == 0, out + err
     assert "4 cells: 4 exact, 0 inside noise, 0 outside" in out
-    assert "4 verdicts, all hold" in out
+    assert "4 of 4 verdicts rechecked, all hold" in out
     # matched by configuration: another device and thread count are the same cells, named
     assert "machine.torch_threads: reference 2; rerun 1" in out
     assert "machine.device: reference cpu; rerun cuda" in out
@@ -119,13 +119,13 @@ def test_identical_rerun_every_cell_exact_every_verdict_holds(tmp_path):
 def test_rerun_inside_noise_is_marked_and_passes(tmp_path):
     ref = results(tmp_path / "ref")
     new = results(tmp_path / "new", shift={("nerf", "quadrature"): 0.3})
-    rc, out, _ = run_compare(str(ref), str(new))
+    rc, out, _ = run_compare(str(ref), str(new), "--full")
     assert rc == 0
     assert "3 exact, 1 inside noise, 0 outside" in out
     row = next(line for line in out.splitlines() if "| nerf " in line and "quadrature" in line)
     assert "+0.300" in row and "inside noise" in row and "tolerance" in row
     # a tighter stated tolerance puts the same difference outside noise; verdicts still hold
-    rc, out, _ = run_compare(str(ref), str(new), "--tolerance", "0.1")
+    rc, out, _ = run_compare(str(ref), str(new), "--tolerance", "0.1", "--full")
     assert rc == 0 and "3 exact, 0 inside noise, 1 outside" in out and "OUTSIDE noise" in out
 
 
@@ -134,7 +134,7 @@ def test_a_flipped_verdict_exits_1_and_is_named(tmp_path):
     # nerf x ours_trapezoid falls 3 dB: below nerf x quadrature (reversed) and further below
     # plenoxels x ours_trapezoid (holds)
     new = results(tmp_path / "new", shift={("nerf", "ours_trapezoid"): -3.0})
-    rc, out, err = run_compare(str(ref), str(new))
+    rc, out, err = run_compare(str(ref), str(new), "--full")
     assert rc == 1
     assert "1 do not hold" in err
     assert "toy smoke nerf: ours_trapezoid vs quadrature better -> worse" in err
@@ -150,7 +150,7 @@ def test_verdict_to_no_difference_counts_as_changed(tmp_path):
     new = tmp_path / "new"
     results(new, skip=[("plenoxels", "ours_trapezoid")])
     make_record(new, "plenoxels", "ours_trapezoid", pv_q)
-    rc, out, err = run_compare(str(ref), str(new))
+    rc, out, err = run_compare(str(ref), str(new), "--full")
     assert rc == 1 and "CHANGED" in out
     assert "plenoxels: ours_trapezoid vs quadrature worse -> no significant difference" in err
 
@@ -162,8 +162,8 @@ def test_cells_on_one_side_only_are_listed(tmp_path):
     make_record(new, "ngp", "quadrature", [1.0] * 6)
     (new / "toy" / "broken").mkdir()
     (new / "toy" / "broken" / "result.json").write_text('{"status": "ok"')
-    rc, out, _ = run_compare(str(ref), str(new))
-    assert rc == 0, out
+    rc, out, _ = run_compare(str(ref), str(new), "--full")
+    assert rc == reproduce.EXIT_PARTIAL, out  # part of the reference was not rerun
     assert "Invalid records in the rerun (ignored): 1" in out and "broken" in out
     assert "Only in the reference (not rerun): 2" in out
     assert "- toy/nerf-ours_trapezoid-smoke-s0-" in out and "plenoxels-quadrature-smoke-s5" in out
@@ -177,7 +177,7 @@ def test_a_failed_cell_on_one_side_is_listed(tmp_path):
     new = results(tmp_path / "new", skip=[("nerf", "quadrature")])
     make_record(new, "nerf", "quadrature", None)
     rc, out, _ = run_compare(str(ref), str(new))
-    assert "reference ok, rerun failed" in out and rc == 0
+    assert "reference ok, rerun failed" in out and rc == reproduce.EXIT_PARTIAL
 
 
 def test_seed_spread_is_the_noise_where_the_reference_ran_several_seeds(tmp_path):
@@ -318,3 +318,49 @@ def test_cpu_kernels_pin_takes_effect_before_the_first_dispatch():
     back += "except ValueError as e: print(e)"
     msg = in_fresh_process(back)
     assert msg == "fast" if not wide else "run the fast cells in a process of their own" in msg
+
+
+def test_a_partial_rerun_says_how_much_it_rechecked_on_one_screen(tmp_path):
+    """One cell of four rerun: the verdicts it cannot recheck are counted, not passed, and the
+    exit status is its own; the full tables only with --full or in the -o file."""
+    ref = results(tmp_path / "ref")
+    new = results(
+        tmp_path / "new",
+        skip=[
+            ("nerf", "ours_trapezoid"),
+            ("plenoxels", "quadrature"),
+            ("plenoxels", "ours_trapezoid"),
+        ],
+    )
+    rc, out, err = run_compare(str(ref), str(new), "-o", str(tmp_path / "full.md"))
+    assert rc == reproduce.EXIT_PARTIAL == 3, out + err
+    assert "0 of 4 verdicts rechecked, all hold (exit 3: part of the reference" in err
+    assert "- cells: 1 of the reference's 4 rerun and ok on both sides: 1 exact" in out
+    assert "- not rerun: 3 cells of the reference" in out
+    assert (
+        "- verdicts: 0 of the reference's 4 rechecked: 0 hold, 0 changed, 0 reversed; "
+        "4 not rechecked" in out
+    )
+    assert "| nerf " not in out and "not in rerun" not in out  # no table rows by default
+    full = (tmp_path / "full.md").read_text()
+    assert "not in rerun" in full and "Only in the reference (not rerun): 3" in full
+    # a rerun of every cell: every verdict rechecked, exit 0
+    rc, _, _ = run_compare(str(ref), str(results(tmp_path / "all")))
+    assert rc == 0
+
+
+def test_the_summary_is_one_screen_on_a_large_reference(tmp_path):
+    """Many cells and verdicts: the default output stays about a screen long; the rows that
+    do not hold are named, at most MAX_NAMED of them, the rest counted."""
+    ref, new = tmp_path / "ref", tmp_path / "new"
+    for k in range(30):  # 30 fields, each with both integrators, one seed
+        for (_, i), pv in list(BASE.items())[:2]:
+            pv = [v + 0.1 * k for v in pv]
+            make_record(ref, f"f{k:02d}", i, pv)
+            make_record(new, f"f{k:02d}", i, [v - 5.0 if i == "ours_trapezoid" else v for v in pv])
+    rc, out, _ = run_compare(str(ref), str(new))
+    assert rc == 1
+    assert len(out.splitlines()) <= 40, out
+    assert f"- and {30 - reproduce.MAX_NAMED} more cells (--full)" in out
+    assert "more verdicts (--full)" in out
+    assert len(run_compare(str(ref), str(new), "--full")[1].splitlines()) > 120

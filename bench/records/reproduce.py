@@ -11,8 +11,12 @@ inside what the reference shows as noise: twice the seed-to-seed standard deviat
 configuration where the reference ran several seeds, else the stated tolerance
 (:data:`TOLERANCE_PSNR_DB`, :data:`TOLERANCE_SSIM`). Then it recomputes every paired comparison
 of the reference (the report's, :func:`nvsbench.bench.stats.verdicts.method_pairs`) on both sides
-and says whether each verdict holds. Exit 0 when every verdict holds, 1 when one changed, 2 on
-unusable input (no such file, not records, nothing in common).
+and says whether each verdict holds. It prints one screen (the counts, what ran differently, the
+cells outside noise and the verdicts that changed); ``--full`` prints the per-cell and per-verdict
+tables, ``-o FILE`` writes them. Exit 0 when every verdict was rechecked and holds, 1 when one
+changed, 3 when all rechecked hold but part of the reference was not rerun (its cells, or
+verdicts with a side missing), 2 on unusable input (no such file, not records, nothing in
+common).
 """
 
 from __future__ import annotations
@@ -70,6 +74,11 @@ RUN_KEYS = {
 }
 EXACT, INSIDE, OUTSIDE = "exact", "inside noise", "OUTSIDE noise"
 HOLDS, CHANGED, REVERSED = "holds", "CHANGED", "REVERSED"
+NOT_RERUN = "not in rerun"
+# The exit status when every rechecked verdict holds but part of the reference was not rerun.
+EXIT_PARTIAL = 3
+# Cells outside noise, failed cells and changed verdicts named on the one-screen summary.
+MAX_NAMED = 8
 
 
 # --- Matching cells ---
@@ -276,7 +285,7 @@ def verdict_checks(ref_records: list[dict], new_by_key: dict[str, dict]) -> list
                 xa, xb = V.paired_samples(na, nb)
                 if not len(xa):
                     out.append(
-                        VerdictCheck(ctx, same, value, a_name, b_name, c_ref, None, "not in rerun")
+                        VerdictCheck(ctx, same, value, a_name, b_name, c_ref, None, NOT_RERUN)
                     )
                     continue
                 c_new = V.compare(xa, xb)
@@ -350,11 +359,23 @@ class Check:
     only_ref: list[str]
     only_new: list[str]
     failed: list[str]  # matched cells failed on a side
-    lines: list[str]
+    lines: list[str]  # one screen: counts, what ran differently, what does not hold
+    full: list[str] = None  # every cell's and every verdict's row
+
+    @property
+    def rechecked(self) -> list[VerdictCheck]:
+        return [v for v in self.verdicts if v.outcome != NOT_RERUN]
+
+    @property
+    def partial(self) -> bool:
+        """Part of the reference not rerun: its cells, or a verdict with a side missing."""
+        return bool(self.only_ref or self.failed) or len(self.rechecked) < len(self.verdicts)
 
     @property
     def exit_status(self) -> int:
-        return 1 if any(v.outcome in (CHANGED, REVERSED) for v in self.verdicts) else 0
+        if any(v.outcome in (CHANGED, REVERSED) for v in self.verdicts):
+            return 1
+        return EXIT_PARTIAL if self.partial else 0
 
 
 def _f(x: float, fmt: str) -> str:
@@ -464,16 +485,94 @@ def check(ref: Side, new: Side, tol: tuple[float, float] | None = None) -> Check
         cols = ["where", "field", "integrator"] + [c for c in t.columns if c not in V.KEYS][1:]
         t = t.reindex(columns=cols).astype(object).fillna("")
         lines += [t.to_markdown(index=False, disable_numparse=True), ""]
-    return Check(cells, verdicts, only_ref, only_new, failed, lines)
+    c = Check(cells, verdicts, only_ref, only_new, failed, [], lines)
+    c.lines = short_lines(c, ref, new, (prov, ds), tol, len(rk), ref_dupes + new_dupes)
+    return c
+
+
+def _named(items: list[str], what: str) -> list[str]:
+    """Up to :data:`MAX_NAMED` items as a list, the rest counted."""
+    more = len(items) - MAX_NAMED
+    return [f"- {x}" for x in items[:MAX_NAMED]] + (
+        [f"- and {more} more {what} (--full)"] if more > 0 else []
+    )
+
+
+def short_lines(
+    c: Check, ref: Side, new: Side, differ: tuple, tol, n_ref: int, dupes: list[str]
+) -> list[str]:
+    """The check on one screen: what differs, the cells' and verdicts' counts, how the cells ran
+    differently, and only the cells and verdicts that do not hold."""
+    n = {s: sum(x.status == s for x in c.cells) for s in (EXACT, INSIDE, OUTSIDE)}
+    vn = {s: sum(v.outcome == s for v in c.verdicts) for s in (HOLDS, CHANGED, REVERSED)}
+    tol = tol or (TOLERANCE_PSNR_DB, TOLERANCE_SSIM)
+    lines = [f"# Reproduction check: {new.label} against {ref.label}", ""]
+    for title, part in zip(("What differs between the runs:", "Datasets:"), differ, strict=True):
+        if part:
+            lines += [title, "", *part, ""]
+    d = np.abs([x.d_psnr for x in c.cells if x.d_psnr == x.d_psnr])
+    lines += [
+        f"- cells: {len(c.cells)} of the reference's {n_ref} rerun and ok on both sides: "
+        f"{n[EXACT]} exact, {n[INSIDE]} inside noise, {n[OUTSIDE]} outside"
+        + (f" (|ΔPSNR| mean {d.mean():.3f} dB, max {d.max():.3f} dB)" if len(d) else ""),
+        f"- not rerun: {len(c.only_ref)} cells of the reference; failed on a side: "
+        f"{len(c.failed)}; only in the rerun: {len(c.only_new)}",
+        f"- noise: the reference's seed spread (2σ) where it ran several seeds, else "
+        f"±{tol[0]:g} dB PSNR, ±{tol[1]:g} SSIM",
+    ]
+    ran = {}
+    for x in c.cells:
+        if x.ran_at:
+            ran[x.ran_at] = ran.get(x.ran_at, 0) + 1
+    lines += [f"- ran differently: {k} ({v} cells)" for k, v in sorted(ran.items())]
+    lines += [
+        f"- verdicts: {len(c.rechecked)} of the reference's {len(c.verdicts)} rechecked: "
+        f"{vn[HOLDS]} hold, {vn[CHANGED]} changed, {vn[REVERSED]} reversed; "
+        f"{len(c.verdicts) - len(c.rechecked)} not rechecked (a side of the pair not rerun)",
+    ]
+    for what, k in (
+        ("invalid records in the reference (ignored)", len(ref.problems)),
+        ("invalid records in the rerun (ignored)", len(new.problems)),
+        ("cells seen twice (the first kept)", len(set(dupes))),
+    ):
+        if k:
+            lines.append(f"- {what}: {k}")
+    lines.append("")
+    outside = [
+        f"{x.scene} {x.field} × {x.integrator} {x.budget} s{x.seed}: ΔPSNR {x.d_psnr:+.3f} "
+        f"(noise ±{x.noise_psnr:.3f}, {x.noise_from})"
+        for x in c.cells
+        if x.status == OUTSIDE
+    ]
+    if outside:
+        lines += ["Cells outside noise:", "", *_named(outside, "cells"), ""]
+    if c.failed:
+        lines += ["Failed on a side:", "", *_named(c.failed, "cells"), ""]
+    bad = [
+        f"{v.context} {v.value}: {v.a} vs {v.b} {v.ref.verdict} -> {v.new.verdict} ({v.outcome})"
+        for v in c.verdicts
+        if v.outcome in (CHANGED, REVERSED)
+    ]
+    if bad:
+        lines += ["Verdicts that do not hold:", "", *_named(bad, "verdicts"), ""]
+    lines += ["Every cell's and every verdict's row: --full (or -o FILE).", ""]
+    return lines
 
 
 def summary(c: Check) -> str:
+    """The last line: the cells, and how many of the reference's verdicts were rechecked."""
     n = {s: sum(x.status == s for x in c.cells) for s in (EXACT, INSIDE, OUTSIDE)}
     bad = [v for v in c.verdicts if v.outcome in (CHANGED, REVERSED)]
+    partial = (
+        f" (exit {EXIT_PARTIAL}: part of the reference was not rerun; rerun its missing cells "
+        "to check everything)"
+        if c.partial and not bad
+        else ""
+    )
     head = (
         f"[nvs-report compare] {len(c.cells)} cells: {n[EXACT]} exact, {n[INSIDE]} inside noise, "
         f"{n[OUTSIDE]} outside; only in reference {len(c.only_ref)}, only in rerun "
-        f"{len(c.only_new)}; {len(c.verdicts)} verdicts, "
+        f"{len(c.only_new)}; {len(c.rechecked)} of {len(c.verdicts)} verdicts rechecked, "
         + (
             f"{len(bad)} do not hold: "
             + "; ".join(
@@ -484,6 +583,7 @@ def summary(c: Check) -> str:
             if bad
             else "all hold"
         )
+        + partial
     )
     return head
 
@@ -492,19 +592,28 @@ def summary(c: Check) -> str:
 
 
 def compare_main(argv: Sequence[str]) -> int:
-    """``nvs-report compare REFERENCE RESULTS [-o FILE] [--tolerance DB]``: 0 (every verdict
-    holds), 1 (a verdict changed), 2 (unusable input)."""
+    """``nvs-report compare REFERENCE RESULTS [-o FILE] [--full] [--tolerance DB]``: 0 (every
+    verdict rechecked and holds), 1 (a verdict changed), 3 (part of the reference not rerun, the
+    rest holds), 2 (unusable input)."""
     from nvsbench.bench.config import schema as S
     from nvsbench.bench.config.entry import ArgParser, fail, refuse
 
     ap = ArgParser(
         prog="nvs-report compare",
         description="Did RESULTS reproduce REFERENCE? Per-cell differences against the "
-        "reference's noise, and whether each of its paired-comparison verdicts holds.",
+        "reference's noise, and whether each of its paired-comparison verdicts holds. "
+        "Exit 0: every verdict rechecked and holds; 1: a verdict changed; "
+        f"{EXIT_PARTIAL}: the rechecked hold but part of the reference was not rerun; "
+        "2: unusable input.",
     )
     ap.add_argument("reference", type=Path, help="a .records.json.gz beside a report, or results")
     ap.add_argument("results", type=Path, help="a results folder (or another reference file)")
-    ap.add_argument("-o", "--out", type=Path, default=None, help="also write the check here (.md)")
+    ap.add_argument(
+        "-o", "--out", type=Path, default=None, help="write the full check (every row) here (.md)"
+    )
+    ap.add_argument(
+        "--full", action="store_true", help="print every cell's and every verdict's row"
+    )
     ap.add_argument(
         "--tolerance",
         default=None,
@@ -531,10 +640,9 @@ def compare_main(argv: Sequence[str]) -> int:
         c = check(ref, new, tol)
     except Unusable as e:
         fail("nvs-report compare", f"error: {e}")
-    text = "\n".join(c.lines)
-    print(text)
+    print("\n".join(c.full if a.full else c.lines))
     if a.out is not None:
-        a.out.write_text(text)
+        a.out.write_text("\n".join(c.full))
     out = sys.stderr if c.exit_status else sys.stdout
     print(summary(c), file=out, flush=True)
     return c.exit_status

@@ -91,12 +91,25 @@ def test_equal_speeds_are_no_significant_difference(tmp_path):
     assert "no significant difference" in text
 
 
-def test_one_seed_says_too_few(tmp_path):
+def test_one_seed_says_so_in_one_line_with_the_fix(tmp_path):
+    """No table of "too few seeds" rows: one line that names the seeds to rerun with."""
     results = tmp_path / "results"
-    cost_record(results, "nerf", "quick", 0, step_s=0.01)
+    for integ in ("quick", "slow", "slower"):
+        cost_record(results, "nerf", integ, 0, step_s=0.01)
+    text = section(results, tmp_path)
+    assert "too few seeds" not in text and "Speed-ups to" not in text
+    line = next(x for x in text.splitlines() if x.startswith("Speed-ups and PSNR at equal cost"))
+    assert f"ran 1 seed (a verdict needs {report_cost.MIN_SEEDS})" in line and "seed=0,1,2" in line
+    assert "| nerf    | quick" in text  # the per-configuration costs stay
+
+
+def test_some_seeds_short_of_a_verdict_keep_their_rows(tmp_path):
+    results = tmp_path / "results"
+    for seed in range(3):
+        cost_record(results, "nerf", "quick", seed, step_s=0.01)
     cost_record(results, "nerf", "slow", 0, step_s=0.02)
     text = section(results, tmp_path)
-    assert f"too few seeds (1 < {report_cost.MIN_SEEDS})" in text
+    assert "Speed-ups to" in text and f"too few seeds (1 < {report_cost.MIN_SEEDS})" in text
 
 
 def test_records_without_costs_get_no_cost_section(tmp_path):

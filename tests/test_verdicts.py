@@ -25,13 +25,13 @@ def test_psnr_at_time_is_the_last_checkpoint_at_or_before_t():
     assert V.psnr_at_time(CURVE, 10.0) == (18.0, "")
     assert V.psnr_at_time(CURVE, 12.0) == (19.0, "")
     value, why = V.psnr_at_time(STOPPED, 10.0)
-    assert value is None and why == "not reached (trained 4.0 s)"
+    assert value is None and why == "trained only 4.0 s"  # it finished early: no failure
     value, why = V.psnr_at_time(CURVE, 0.5)
     assert value is None and "before first checkpoint" in why
     assert V.psnr_at_time(None, 1.0) == (None, "no curve")
     # over seeds: mean ± sample std; one seed that cannot say makes the entry say why
     assert V.at_time_cell([CURVE, CURVE], 10.0) == "18.00 ± 0.00"
-    assert V.at_time_cell([CURVE, STOPPED], 10.0).startswith("not reached")
+    assert V.at_time_cell([CURVE, STOPPED], 10.0).startswith("trained only")
 
 
 def test_late_gain_is_the_second_half_of_the_steps():
@@ -93,9 +93,9 @@ def test_report_at_time_table_and_paired_section(tmp_path):
     row = next(
         line
         for line in text.splitlines()
-        if "| nerf" in line and "| ours_trapezoid" in line and "not reached" in line
+        if "| nerf" in line and "| ours_trapezoid" in line and "trained only" in line
     )
-    assert "14.00 ± 0.00" in row and "not reached (trained 4.0 s)" in row
+    assert "14.00 ± 0.00" in row and "trained only 4.0 s" in row
     assert "## Paired comparisons (95% CI)" in text
     sec = text[text.index("## Paired comparisons") :]
     better = next(

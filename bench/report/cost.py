@@ -18,6 +18,7 @@ import numpy as np
 import pandas as pd
 
 from nvsbench.bench.records.results import STATUS_OK
+from nvsbench.bench.report.tables import fold
 from nvsbench.bench.stats import cost
 from nvsbench.bench.stats.verdicts import (
     BETTER,
@@ -313,15 +314,24 @@ def cost_section(records: list[dict]) -> list[str]:
             f"Scene `{scene}`: target {target:g} dB (the best every cell's curve reaches), "
             f"equal cost {equal:,.0f} units (the least any cell spent).",
             "",
-            config_table(g, keys, target, equal),
-            "",
+            *fold(config_table(g, keys, target, equal), "Cost per configuration"),
         ]
+        most = int(g.groupby(keys, dropna=False).seed.nunique().max())
+        if most < MIN_SEEDS:  # every pair's verdict would be "too few seeds": one line instead
+            lines += [
+                f"Speed-ups and PSNR at equal cost: no verdict, each configuration ran {most} "
+                f"seed{'s' if most > 1 else ''} (a verdict needs {MIN_SEEDS}): rerun with "
+                "`seed=0,1,2`.",
+                "",
+            ]
+            continue
         for n_color, part in g.groupby("n_color", dropna=False) if swept else [(None, g)]:
             tag = f", n_color={n_color}" if swept else ""
             t = speed_up_table(part, target)
             if t:
-                lines += [f"Speed-ups to {target:g} dB{tag}:", "", t, ""]
+                lines += [f"Speed-ups to {target:g} dB{tag}:", "", *fold(t, "Every pair")]
             t = equal_cost_table(part, equal)
             if t:
-                lines += [f"PSNR at equal cost ({equal:,.0f} units){tag}:", "", t, ""]
+                head = f"PSNR at equal cost ({equal:,.0f} units){tag}:"
+                lines += [head, "", *fold(t, "Every pair")]
     return lines

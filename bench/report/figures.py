@@ -246,6 +246,13 @@ def hardest_box(errors: list[np.ndarray], ch: int, cw: int) -> tuple[int, int]:
     return int(y), int(x)
 
 
+def panel_width_for(text: str, font) -> int:
+    """The width a panel needs to show ``text`` whole at its title's position."""
+    from PIL import Image, ImageDraw
+
+    return int(ImageDraw.Draw(Image.new("RGB", (1, 1))).textlength(text, font=font)) + 12
+
+
 def _field_panel(field: str, cells: list[tuple[str, list[np.ndarray]]], gts: list[np.ndarray]):
     """One field's panel: its hardest of the given views (the largest mean error over its
     cells), ground
@@ -271,17 +278,14 @@ def _field_panel(field: str, cells: list[tuple[str, list[np.ndarray]]], gts: lis
     columns = [("ground truth", gt, None)] + [
         (name, imgs[k], err[k]) for (name, imgs), err in zip(cells, errs, strict=True)
     ]
-    panel = Image.new(
-        "RGB", (label_w + len(columns) * (w + gap), title_h + head_h + 3 * (h + gap)), "white"
-    )
-    draw = ImageDraw.Draw(panel)
-    draw.text(
-        (4, 3),
+    title = (
         f"{field}: test view {k} (its hardest of 0-{len(gts) - 1}), zoom rows {y}:{y + ch}, "
-        f"columns {x}:{x + cw}",
-        fill="black",
-        font=font,
+        f"columns {x}:{x + cw}"
     )
+    width = max(label_w + len(columns) * (w + gap), panel_width_for(title, font))
+    panel = Image.new("RGB", (width, title_h + head_h + 3 * (h + gap)), "white")
+    draw = ImageDraw.Draw(panel)
+    draw.text((4, 3), title, fill="black", font=font)
     y0 = title_h + head_h
     for r, name in enumerate(("view", "zoom", "error")):
         draw.text((4, y0 + r * (h + gap) + h // 2 - 6), name, fill="black", font=small)

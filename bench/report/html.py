@@ -38,6 +38,8 @@ from nvsbench.bench.report.tables import has_lpips
 
 HEAT_INTRO = "PSNR, field × integrator:"  # the markdown heat map's lead-in (report.py)
 SKIPPED_FIGURES = ("PSNR vs training seconds", "heat map")  # drawn interactively instead
+# The markdown's captions of those figures (writer.py): left out with them, not left orphaned.
+SKIPPED_CAPTIONS = ("Anytime curves, a panel per field",)
 
 
 def _hex(rgba) -> str:
@@ -130,6 +132,8 @@ def markdown_to_html(lines: list[str], widgets: dict[str, str]) -> str:
         elif s.startswith(HEAT_INTRO) and widgets:
             flush()
             skip_heat = True
+        elif s.startswith(SKIPPED_CAPTIONS):
+            flush()
         else:
             para.append(s)
     flush()

@@ -18,6 +18,25 @@ from nvsbench.bench.stats import verdicts as V
 # the seed study's own numbers, and each paper's mean on NeRF-synthetic (800x800, 8 scenes).
 SEED_PUBLISHED = published.seed_published()
 PAPERS_PUBLISHED = published.papers_published()
+# A table with more body rows than this (about a screen) folds into a <details> block, which
+# GitHub's markdown and the HTML page (bench/report/html.py) both render closed.
+FOLD_ROWS = 30
+
+
+def fold(table: str, summary: str, rows: int = FOLD_ROWS) -> list[str]:
+    """A markdown table's lines, inside ``<details>`` (``summary``, with its row count) when
+    it has more than ``rows`` body rows."""
+    n = sum(1 for line in table.splitlines() if line.startswith("|")) - 2
+    if n <= rows:
+        return [table, ""]
+    return [
+        f"<details><summary>{summary} ({n} rows)</summary>",
+        "",
+        table,
+        "",
+        "</details>",
+        "",
+    ]
 
 
 def md(df: pd.DataFrame, floatfmt=".2f") -> str:
@@ -269,14 +288,67 @@ def paired_comparisons_by_budget(ok: pd.DataFrame) -> str | None:
     return "\n".join(parts) or None
 
 
-def one_seed_note(ok: pd.DataFrame) -> str | None:
-    """The caveat of a report whose every configuration ran one seed."""
+def one_seed_note(ok: pd.DataFrame, pairs: bool = True) -> str | None:
+    """The caveat of a report whose every configuration ran one seed; ``pairs``: the report
+    has paired comparisons of this scene (else it says none could be made)."""
     if ok.empty or int(ok.groupby(config_keys(ok), dropna=False).seed.nunique().max()) > 1:
         return None
     return (
         "Every configuration here ran one seed: its rankings rest on that seed (seed-to-seed "
-        "spread is not measured; the paired comparisons below cover views only)."
+        "spread is not measured; "
+        + (
+            "the paired comparisons below cover views only). "
+            if pairs
+            else "no paired comparison: no two configurations share test views). "
+        )
+        + "For seed-to-seed spread, rerun with `seed=0,1,2`."
     )
+
+
+def _cell_name(key: dict) -> str:
+    name = f"{key['field']} × {key['integrator']}"
+    return name + (f" n_color={int(key['n_color'])}" if "n_color" in key else "")
+
+
+def takeaway(ok: pd.DataFrame) -> str | None:
+    """One scene's takeaway, computed from its records: the best configuration by PSNR (mean
+    over seeds), the paired verdict against the runner-up (when both share test views), and
+    the configuration that trained fastest."""
+    if ok.empty:
+        return None
+    keys = config_keys(ok)
+    g = ok.groupby(keys, dropna=False)
+    means = g.psnr.mean().sort_values(ascending=False, kind="stable")
+    seeds = g.seed.nunique()
+    first = key_row(keys, means.index[0])
+    text = f"best PSNR **{_cell_name(first)}** {means.iloc[0]:.2f} dB" + (
+        f" (mean of {seeds[means.index[0]]} seeds)" if seeds[means.index[0]] > 1 else ""
+    )
+    if len(means) > 1:
+        second = key_row(keys, means.index[1])
+        a = pooled_per_view(g.get_group(means.index[0]))
+        b = pooled_per_view(g.get_group(means.index[1]))
+        xa, xb = V.paired_samples(a, b)
+        text += f"; the runner-up {_cell_name(second)} {means.iloc[1]:.2f} dB"
+        if len(xa):
+            c = V.compare(xa, xb)
+            verdict = (
+                "ahead beyond noise"
+                if c.verdict == V.BETTER
+                else "not separated from it"
+                if c.verdict != V.WORSE
+                else "behind it on paired views"
+            )
+            text += (
+                f": the best is {verdict} (ΔPSNR {c.mean:+.2f} dB, 95% CI "
+                f"[{c.low:+.2f}, {c.high:+.2f}] over {c.n} views × seeds)"
+            )
+        else:
+            text += " (no shared test views: no paired verdict)"
+    t = g.train_s.mean().sort_values(kind="stable")
+    fast = key_row(keys, t.index[0])
+    text += f"; fastest to train: {_cell_name(fast)} {t.iloc[0]:.1f} s ({means[t.index[0]]:.2f} dB)"
+    return text + "."
 
 
 def seed_table(df: pd.DataFrame) -> str | None:
@@ -349,10 +421,15 @@ def seed_claims(df: pd.DataFrame) -> str | None:
     return pd.DataFrame(rows).to_markdown(index=False, disable_numparse=True)
 
 
-def papers_table() -> str:
+def papers_table(fields=None) -> str | None:
+    """The papers' published means of ``fields`` (every field with a paper when None); None
+    when none of them has one."""
     rows = [
         {"field": f, "paper": p, "PSNR": f"{psnr:.2f}", "SSIM": "" if s is None else f"{s:.3f}"}
         for f, p, psnr, s in PAPERS_PUBLISHED
+        if fields is None or f in set(fields)
     ]
+    if not rows:
+        return None
     # Formatted here: tabulate's number parsing would round SSIM to the PSNR's 2 places.
     return pd.DataFrame(rows).to_markdown(index=False, disable_numparse=True)

@@ -34,6 +34,7 @@ from nvsbench.bench.report.frame import budget_swept, load_frame
 from nvsbench.bench.report.overwrite import check_overwrite, tracked_paths
 from nvsbench.bench.report.tables import (
     at_time_table,
+    fold,
     heat_frame,
     heat_table,
     late_gain_table,
@@ -46,6 +47,7 @@ from nvsbench.bench.report.tables import (
     seed_claims,
     seed_mean_table,
     seed_table,
+    takeaway,
 )
 from nvsbench.bench.stats import published
 from nvsbench.bench.stats import verdicts as V
@@ -114,6 +116,7 @@ def _header_lines(df: pd.DataFrame, records: list[dict], name: str) -> list[str]
     return lines + [
         f"{len(df)} cells ({n_ok} ok, {len(df) - n_ok} failed) from result records.",
         "",
+        *_takeaway_lines(df),
         "## Provenance",
         "",
         provenance(records),
@@ -121,17 +124,41 @@ def _header_lines(df: pd.DataFrame, records: list[dict], name: str) -> list[str]
     ]
 
 
+def _takeaway_lines(df: pd.DataFrame) -> list[str]:
+    """Per scene, from the records: the best cell, its verdict against the runner-up, the
+    fastest (:func:`~nvsbench.bench.report.tables.takeaway`)."""
+    items = []
+    for scene, g in df.groupby("scene"):
+        t = takeaway(g[g.status == STATUS_OK])
+        if t:
+            items.append(f"- `{scene}`: {t}")
+    return ["## Takeaways", "", *items, ""] if items else []
+
+
 CELL_TABLE_OPEN_MAX = 12  # longer cell tables fold into a <details> block
 
 
 def heat_applies(ok: pd.DataFrame) -> bool:
-    """A heat map needs several integrators and one colour budget per configuration."""
-    return not ok.empty and ok.integrator.nunique() > 1 and not budget_swept(ok)
+    """A heat map needs a field with several integrators and one colour budget per
+    configuration."""
+    return (
+        not ok.empty
+        and int(ok.groupby("field").integrator.nunique().max()) > 1
+        and not budget_swept(ok)
+    )
 
 
-def _heat_lines(scene, heat: pd.DataFrame, fig_dir: Path, md_dir: Path) -> list[str]:
-    """The field × integrator heat map: its markdown table and its figure."""
+def _heat_lines(scene, heat: pd.DataFrame, fig_dir: Path, md_dir: Path, ok=None) -> list[str]:
+    """The field × integrator heat map: its markdown table and its figure (or, where every
+    field ran one integrator, the line that says why there is none)."""
     if heat.empty:
+        if ok is not None and not ok.empty and ok.field.nunique() > 1 and not heat_applies(ok):
+            if not budget_swept(ok):
+                return [
+                    "No field × integrator heat map: each field ran one integrator, so no "
+                    "field has an integrator to compare with (the cells are in the table).",
+                    "",
+                ]
         return []
     p = fig_dir / f"{str(scene).replace('/', '_')}_heatmap.png"
     plot_heatmap(heat, p)
@@ -161,11 +188,14 @@ def _cell_table_lines(g: pd.DataFrame) -> list[str]:
     ]
 
 
-def _scene_table_lines(ok: pd.DataFrame, at_times: list[float] | None) -> list[str]:
+def _scene_table_lines(
+    ok: pd.DataFrame, at_times: list[float] | None, pairs: bool = True
+) -> list[str]:
     """One scene's tables beyond the cell table and the heat map: seed note and means, the
-    n_color sweep, PSNR at training times and the late-gain table."""
+    n_color sweep, PSNR at training times and the late-gain table (``pairs``: the scene has
+    paired comparisons, which the seed note points to)."""
     lines = []
-    note = one_seed_note(ok)
+    note = one_seed_note(ok, pairs)
     if note:
         lines += [note, ""]
     means = seed_mean_table(ok) if not ok.empty else None
@@ -187,8 +217,7 @@ def _scene_table_lines(ok: pd.DataFrame, at_times: list[float] | None) -> list[s
             "PSNR at training time T, from each cell's anytime curve (the last "
             "checkpoint at or before T; held-out pixels, see curve_set in the records):",
             "",
-            at_time_table(ok, at_times),
-            "",
+            *fold(at_time_table(ok, at_times), "PSNR at each T, every configuration"),
         ]
         late = late_gain_table(ok)
         if late:
@@ -197,8 +226,7 @@ def _scene_table_lines(ok: pd.DataFrame, at_times: list[float] | None) -> list[s
                 "pixels at the last step minus at the last checkpoint in the first half "
                 "of the steps:",
                 "",
-                late,
-                "",
+                *fold(late, "The gain of every configuration"),
             ]
     return lines
 
@@ -259,13 +287,12 @@ def _scene_lines(
         if heats is not None:
             heats[scene] = heat
         lines += [f"## Scene `{scene}`", ""]
-        lines += _heat_lines(scene, heat, fig_dir, md_dir)
+        lines += _heat_lines(scene, heat, fig_dir, md_dir, ok)
         lines += _cell_table_lines(g)
-        lines += _scene_table_lines(ok, at_times)
-        if not ok.empty:
-            pc = paired_comparisons_by_budget(ok)
-            if pc:
-                comparisons += [f"Scene `{scene}`:", "", pc, ""]
+        pc = paired_comparisons_by_budget(ok) if not ok.empty else None
+        lines += _scene_table_lines(ok, at_times, pairs=bool(pc))
+        if pc:
+            comparisons += [f"Scene `{scene}`:", "", *fold(pc, f"Every pair of `{scene}`")]
         lines += _scene_figure_lines(scene, g, ok, fig_dir, md_dir)
     if comparisons:
         lines += [
@@ -366,24 +393,59 @@ def _also_rendered_lines(records: list[dict]) -> list[str]:
     ]
 
 
-def _extra_lines(extra_sections: list[Path] | None) -> list[str]:
-    """Each given markdown file that exists, verbatim (e.g. the nvs-perf section)."""
+def table_pairs(text: str) -> set[tuple[str, str]] | None:
+    """The (field, integrator) rows of the first markdown table in ``text`` whose first two
+    columns are ``field`` and ``integrator``; None when it has no such table."""
+    rows = [
+        [c.strip() for c in line.strip().strip("|").split("|")]
+        for line in text.splitlines()
+        if line.strip().startswith("|")
+    ]
+    if not rows or rows[0][:2] != ["field", "integrator"]:
+        return None
+    return {(r[0], r[1]) for r in rows[2:] if len(r) >= 2}
+
+
+def uncovered_note(text: str, df: pd.DataFrame | None) -> list[str]:
+    """The report's field × integrator pairs that a section's table leaves out, in one line."""
+    covered = table_pairs(text)
+    if covered is None or df is None or df.empty:
+        return []
+    missing = sorted(set(zip(df.field, df.integrator, strict=True)) - covered)
+    if not missing:
+        return []
+    return [
+        f"Not in this table: {', '.join(f'{f} × {i}' for f, i in missing)} (cells of this "
+        "report: nvs-perf times ray-batch training steps, so an integrator that draws whole "
+        "images is left out; a pair newer than the table needs `nvs-perf -o reports "
+        "--overwrite`).",
+        "",
+    ]
+
+
+def _extra_lines(extra_sections: list[Path] | None, df: pd.DataFrame | None = None) -> list[str]:
+    """Each given markdown file that exists, verbatim (e.g. the nvs-perf section), and the
+    report's field × integrator pairs its table leaves out."""
     lines = []
     for sec in extra_sections or []:
         if Path(sec).exists():
-            lines += [Path(sec).read_text().strip(), ""]
+            text = Path(sec).read_text().strip()
+            lines += [text, "", *uncovered_note(text, df)]
     return lines
 
 
-def _papers_lines() -> list[str]:
-    """The papers' own NeRF-synthetic means, for context."""
+def _papers_lines(df: pd.DataFrame | None = None) -> list[str]:
+    """The papers' own NeRF-synthetic means of the report's fields, for context."""
+    table = papers_table(None if df is None or df.empty else set(df.field))
+    if table is None:
+        return []
     return [
         "## Published numbers for context",
         "",
         "Mean test PSNR / SSIM on NeRF-synthetic (800×800, 8 scenes, paper-scale GPU "
         "training) as each paper reports them; our scenes, resolution and budgets differ.",
         "",
-        papers_table(),
+        table,
         "",
     ]
 
@@ -419,10 +481,10 @@ def write_report(
         lines += _failed_lines(df)
         lines += _seed_study_lines(df)
     lines += _also_rendered_lines(records)
-    lines += _extra_lines(extra_sections)
+    lines += _extra_lines(extra_sections, df)
     lines += cost_section(records)  # bench/report/cost.py: cost in reference units, speed-ups
     lines += published.published_section(df, records)  # per-scene papers' numbers, Kendall tau
-    lines += _papers_lines()
+    lines += _papers_lines(df)
     lines += _invalid_lines(problems)
     out.write_text("\n".join(lines))
     if html:

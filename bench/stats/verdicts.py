@@ -40,7 +40,7 @@ def psnr_at_time(curve: list[dict] | None, t: float) -> tuple[float | None, str]
         return None, "no curve"
     last = curve[-1]
     if last["train_s"] < t:
-        return None, f"not reached (trained {last['train_s']:.1f} s)"
+        return None, f"trained only {last['train_s']:.1f} s"
     before = [p for p in curve if p["train_s"] <= t]
     if not before:
         return None, f"before first checkpoint ({curve[0]['train_s']:.1f} s)"

@@ -175,3 +175,15 @@ def test_a_section_table_names_the_report_cells_it_leaves_out(tmp_path):
     line = next(x for x in text.splitlines() if x.startswith("Not in this table"))
     assert "gaussians × splat" in line and "nerf × ours_mis" in line
     assert "nerf × quadrature" not in line
+
+
+def test_psnr_at_time_and_the_late_gain_share_one_table(tmp_path):
+    results = tmp_path / "results"
+    cell(results, "nerf", "quadrature", 22.0, curve_s=3.0)
+    cell(results, "nerf", "ours_mis", 21.0, curve_s=3.0)
+    text = text_of(results, tmp_path, "--at-time", "2")
+    assert "Still improving" not in text  # no second table of the same rows
+    sec = text[text.index("PSNR at training time T") :]
+    row = next(x for x in sec.splitlines() if x.startswith("| nerf") and "quadrature" in x)
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[2:] == ["17.00", "10", "5.00"]  # at 2 s: the step-1 checkpoint; gain 5 dB

@@ -224,16 +224,26 @@ def late_gain_table(ok: pd.DataFrame) -> str | None:
     return pd.DataFrame(rows).to_markdown(index=False, disable_numparse=True)
 
 
-def at_time_table(ok: pd.DataFrame, times: list[float]) -> str:
+GAIN_COLUMN = "gain over the second half (dB)"
+
+
+def at_time_table(ok: pd.DataFrame, times: list[float], gains: bool = False) -> str:
     """PSNR at each training time ``T`` read from each configuration's curves (mean ± std over
-    seeds); a configuration that never trained ``T`` s says so."""
+    seeds); a configuration that never trained ``T`` s says so. With ``gains``, the columns of
+    :func:`late_gain_table` too (steps, and the PSNR gained over their second half; – where a
+    curve cannot say), so one table holds both."""
     rows, keys = [], config_keys(ok)
     for key, g in ok.groupby(keys, dropna=False):
         row = key_row(keys, key)
         for t in times:
             row[f"PSNR at {t:g} s"] = V.at_time_cell(list(g.curve), t)
+        if gains:
+            got = [V.late_gain(c) for c in g.curve]
+            known = not any(v is None for v, _ in got)
+            row["steps"] = max(int(c[-1]["step"]) for c in g.curve) if known else "–"
+            row[GAIN_COLUMN] = V.mean_pm_std([v for v, _ in got]) if known else "–"
         rows.append(row)
-    return pd.DataFrame(rows).to_markdown(index=False)
+    return pd.DataFrame(rows).to_markdown(index=False, disable_numparse=True)
 
 
 def comparison_columns(c) -> dict:

@@ -213,21 +213,21 @@ def _scene_table_lines(
             "",
         ]
     if at_times and not ok.empty:
+        gains = late_gain_table(ok) is not None
         lines += [
             "PSNR at training time T, from each cell's anytime curve (the last "
-            "checkpoint at or before T; held-out pixels, see curve_set in the records):",
+            "checkpoint at or before T; held-out pixels, see curve_set in the records)"
+            + (
+                "; still improving when the budget ended? steps, and the PSNR the curve's "
+                "held-out pixels gained from the last checkpoint in the first half of the "
+                "steps to the last step"
+                if gains
+                else ""
+            )
+            + ":",
             "",
-            *fold(at_time_table(ok, at_times), "PSNR at each T, every configuration"),
+            *fold(at_time_table(ok, at_times, gains), "PSNR at each T, every configuration"),
         ]
-        late = late_gain_table(ok)
-        if late:
-            lines += [
-                "Still improving when the budget ended? PSNR on the curve's held-out "
-                "pixels at the last step minus at the last checkpoint in the first half "
-                "of the steps:",
-                "",
-                *fold(late, "The gain of every configuration"),
-            ]
     return lines
 
 

@@ -187,3 +187,20 @@ def test_psnr_at_time_and_the_late_gain_share_one_table(tmp_path):
     row = next(x for x in sec.splitlines() if x.startswith("| nerf") and "quadrature" in x)
     cells = [c.strip() for c in row.strip("|").split("|")]
     assert cells[2:] == ["17.00", "10", "5.00"]  # at 2 s: the step-1 checkpoint; gain 5 dB
+
+
+def test_paired_matrices_keep_every_pair_its_interval_and_verdict(tmp_path):
+    from nvsbench.bench.report.frame import load_frame
+
+    results = tmp_path / "results"
+    for integ, psnr in (("a", 22.0), ("b", 20.0), ("c", 22.0)):
+        cell(results, "nerf", integ, psnr)
+    cell(results, "dvgo", "a", 25.0)
+    ok = load_frame(results)[0]
+    text = tables.paired_matrices(ok)
+    entries = re.findall(r"([+-]\d+\.\d\d) \[([+-]\d+\.\d\d), ([+-]\d+\.\d\d)\] (\S)", text)
+    pairs = list(tables.V.method_pairs(ok))
+    assert len(entries) == len(pairs) == 4  # nerf: a-b, a-c, b-c; integrator a: dvgo-nerf
+    marks = {m for *_, m in entries}
+    assert marks == {"▲", "▼", "≈"}  # a > b, b < c, a ≈ c; dvgo > nerf
+    assert "every entry pairs 6 views × seeds" in text

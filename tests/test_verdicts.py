@@ -98,15 +98,17 @@ def test_report_at_time_table_and_paired_section(tmp_path):
     assert "14.00 ± 0.00" in row and "trained only 4.0 s" in row
     assert "## Paired comparisons (95% CI)" in text
     sec = text[text.index("## Paired comparisons") :]
-    better = next(
-        line for line in sec.splitlines() if "| nerf " in line and "ours_trapezoid" in line
-    )
-    assert "| ours_trapezoid | quadrature |" in better
-    assert "+1.00" in better and "better" in better
-    same = next(
-        line for line in sec.splitlines() if "| plenoxels " in line and "ours_trapezoid" in line
-    )
-    assert "no significant difference" in same
+    # a triangular matrix per field (A down, B across): nerf's ours_trapezoid row, column
+    # quadrature, is +1 dB and better (▲); plenoxels' is no significant difference (≈)
+    nerf_m = sec[sec.index("field `nerf`:") :]
+    header = next(line for line in nerf_m.splitlines() if line.startswith("| A \\ B"))
+    assert header.split("|")[2].strip() == "quadrature"
+    better = next(line for line in nerf_m.splitlines() if line.startswith("| ours_trapezoid"))
+    assert "+1.00" in better and better.rstrip(" |").endswith("▲")
+    plen_m = sec[sec.index("field `plenoxels`:") :]
+    same = next(line for line in plen_m.splitlines() if line.startswith("| ours_trapezoid"))
+    assert same.rstrip(" |").endswith("≈")
+    assert "every entry pairs 8 views × seeds" in sec
     # the main table marks the plenoxels tie as within noise, not nerf's clear ranking
     pivot = text[text.index("PSNR, field × integrator") :]
     plen = next(line for line in pivot.splitlines() if line.startswith("| plenoxels"))

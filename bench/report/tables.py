@@ -26,7 +26,9 @@ FOLD_ROWS = 30
 def fold(table: str, summary: str, rows: int = FOLD_ROWS) -> list[str]:
     """A markdown table's lines, inside ``<details>`` (``summary``, with its row count) when
     it has more than ``rows`` body rows."""
-    n = sum(1 for line in table.splitlines() if line.startswith("|")) - 2
+    lines = [line for line in table.splitlines() if line.startswith("|")]
+    rules = sum(1 for line in lines if set(line) <= set("|:- "))
+    n = len(lines) - 2 * rules  # body rows of every table in it (a header above each rule)
     if n <= rows:
         return [table, ""]
     return [
@@ -286,13 +288,67 @@ def paired_comparisons(ok: pd.DataFrame) -> str | None:
     return V.pairs_table(rows)
 
 
+VERDICT_MARKS = {V.BETTER: "▲", V.WORSE: "▼", V.NO_DIFFERENCE: "≈"}  # else "·": too few pairs
+MARKS_LEGEND = (
+    "Each entry: ΔPSNR of the row's A − the column's B [95% CI]; ▲ A better, ▼ A worse (the CI "
+    "excludes 0), ≈ no significant difference, · too few views × seeds for a verdict"
+)
+
+
+def paired_matrices(ok: pd.DataFrame) -> str | None:
+    """Every pair of :func:`paired_comparisons`, as one triangular matrix per field (its
+    integrators) and per integrator (its fields): A down, B across, each entry ΔPSNR, its
+    95 % CI and the verdict's mark (:data:`VERDICT_MARKS`); the views × seeds each entry pairs
+    are given once when they are the same for all, else in each entry."""
+    found = {}
+    for same, value, a_name, b_name, g in V.method_pairs(ok):
+        other = "integrator" if same == "field" else "field"
+        a, b = V.paired_samples(
+            pooled_per_view(g[g[other] == a_name]),
+            pooled_per_view(g[g[other] == b_name]),
+        )
+        if len(a):
+            found.setdefault((same, value), {})[(a_name, b_name)] = V.compare(a, b)
+    if not found:
+        return None
+    ns = {c.n for pairs in found.values() for c in pairs.values()}
+    one_n = len(ns) == 1
+    parts = [
+        MARKS_LEGEND
+        + (f"; every entry pairs {ns.pop()} views × seeds." if one_n else "; n: views × seeds."),
+        "",
+    ]
+    for (same, value), pairs in found.items():
+        a_names = sorted({a for a, _ in pairs})
+        b_names = sorted({b for _, b in pairs})
+        rows = []
+        for a in a_names:
+            row = {f"A \\ B ({'integrators' if same == 'field' else 'fields'})": a}
+            for b in b_names:
+                c = pairs.get((a, b))
+                row[b] = (
+                    ""
+                    if c is None
+                    else f"{c.mean:+.2f} [{c.low:+.2f}, {c.high:+.2f}] "
+                    f"{VERDICT_MARKS.get(c.verdict, '·')}" + ("" if one_n else f" n={c.n}")
+                )
+            rows.append(row)
+        parts += [
+            f"{same} `{value}`:",
+            "",
+            pd.DataFrame(rows).to_markdown(index=False, disable_numparse=True),
+            "",
+        ]
+    return "\n".join(parts).rstrip()
+
+
 def paired_comparisons_by_budget(ok: pd.DataFrame) -> str | None:
-    """:func:`paired_comparisons`, within each colour budget when n_color was swept."""
+    """:func:`paired_matrices`, within each colour budget when n_color was swept."""
     if not budget_swept(ok):
-        return paired_comparisons(ok)
+        return paired_matrices(ok)
     parts = []
     for n, g in ok.groupby("n_color"):
-        t = paired_comparisons(g)
+        t = paired_matrices(g)
         if t:
             parts += [f"n_color={int(n)}:", "", t, ""]
     return "\n".join(parts) or None

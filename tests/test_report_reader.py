@@ -96,6 +96,10 @@ def test_long_tables_fold_in_markdown_and_in_the_page(tmp_path):
     )
     page = (tmp_path / "r.html").read_text()
     assert re.search(r"<details><summary>PSNR at each T[^<]*</summary>\s*<table", page)
+    lines = ["<details><summary>Every pair of `toy` (40 rows)</summary>", "", "</details>"]
+    assert "<summary>Every pair of <code>toy</code> (40 rows)</summary>" in (
+        report_html.markdown_to_html(lines, {})
+    )
     # a short table stays open
     assert tables.fold("| a |\n|--:|\n| 1 |", "x") == ["| a |\n|--:|\n| 1 |", ""]
 

@@ -120,8 +120,9 @@ def markdown_to_html(lines: list[str], widgets: dict[str, str]) -> str:
             if not m.group(1).startswith(SKIPPED_FIGURES):
                 out.append(f'<img class="fig" alt="{html.escape(m.group(1))}" src="{m.group(2)}">')
         elif s.startswith(("<details>", "</details>")):
-            flush()
-            out.append(s)  # the report's own folding markup
+            flush()  # the report's own folding markup; its summary's inline markup converted
+            sm = re.match(r"^<details><summary>(.*)</summary>$", s)
+            out.append(f"<details><summary>{_inline(sm.group(1))}</summary>" if sm else s)
         elif s.startswith("- "):
             flush()
             items = [s[2:]]

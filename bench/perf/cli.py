@@ -222,6 +222,7 @@ def parser():
         default=Path("reports"),
         help="folder for perf.csv and perf.md (default %(default)s)",
     )
+    ap.add_argument("--overwrite", action="store_true", help="write over a perf.md git tracks")
     ap.add_argument(
         "--set",
         action="append",
@@ -407,6 +408,10 @@ def _arguments_ok(a) -> bool:
             ab_environment(a.ab_env)
         except ValueError as e:
             raise S.ConfigError("--ab-env", a.ab_env, str(e).split(": ", 1)[1]) from None
+        from nvsbench.bench.report.overwrite import check_overwrite
+
+        if not (a.ab or a.reference):  # those write no table
+            check_overwrite("--out", [a.out / "perf.md", a.out / "perf.csv"], a.overwrite)
         # Each field with the first integrator, and the first field with each integrator.
         pairs = [(f, integrators[0]) for f in fields] + [(fields[0], i) for i in integrators[1:]]
         with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):

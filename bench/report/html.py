@@ -38,6 +38,8 @@ from nvsbench.bench.report.tables import has_lpips
 
 HEAT_INTRO = "PSNR, field × integrator:"  # the markdown heat map's lead-in (report.py)
 SKIPPED_FIGURES = ("PSNR vs training seconds", "heat map")  # drawn interactively instead
+# The markdown's captions of those figures (writer.py): left out with them, not left orphaned.
+SKIPPED_CAPTIONS = ("Anytime curves, a panel per field",)
 
 
 def _hex(rgba) -> str:
@@ -118,8 +120,9 @@ def markdown_to_html(lines: list[str], widgets: dict[str, str]) -> str:
             if not m.group(1).startswith(SKIPPED_FIGURES):
                 out.append(f'<img class="fig" alt="{html.escape(m.group(1))}" src="{m.group(2)}">')
         elif s.startswith(("<details>", "</details>")):
-            flush()
-            out.append(s)  # the report's own folding markup
+            flush()  # the report's own folding markup; its summary's inline markup converted
+            sm = re.match(r"^<details><summary>(.*)</summary>$", s)
+            out.append(f"<details><summary>{_inline(sm.group(1))}</summary>" if sm else s)
         elif s.startswith("- "):
             flush()
             items = [s[2:]]
@@ -130,6 +133,8 @@ def markdown_to_html(lines: list[str], widgets: dict[str, str]) -> str:
         elif s.startswith(HEAT_INTRO) and widgets:
             flush()
             skip_heat = True
+        elif s.startswith(SKIPPED_CAPTIONS):
+            flush()
         else:
             para.append(s)
     flush()

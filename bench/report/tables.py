@@ -18,6 +18,27 @@ from nvsbench.bench.stats import verdicts as V
 # the seed study's own numbers, and each paper's mean on NeRF-synthetic (800x800, 8 scenes).
 SEED_PUBLISHED = published.seed_published()
 PAPERS_PUBLISHED = published.papers_published()
+# A table with more body rows than this (about a screen) folds into a <details> block, which
+# GitHub's markdown and the HTML page (bench/report/html.py) both render closed.
+FOLD_ROWS = 30
+
+
+def fold(table: str, summary: str, rows: int = FOLD_ROWS) -> list[str]:
+    """A markdown table's lines, inside ``<details>`` (``summary``, with its row count) when
+    it has more than ``rows`` body rows."""
+    lines = [line for line in table.splitlines() if line.startswith("|")]
+    rules = sum(1 for line in lines if set(line) <= set("|:- "))
+    n = len(lines) - 2 * rules  # body rows of every table in it (a header above each rule)
+    if n <= rows:
+        return [table, ""]
+    return [
+        f"<details><summary>{summary} ({n} rows)</summary>",
+        "",
+        table,
+        "",
+        "</details>",
+        "",
+    ]
 
 
 def md(df: pd.DataFrame, floatfmt=".2f") -> str:
@@ -210,16 +231,26 @@ def late_gain_table(ok: pd.DataFrame) -> str | None:
     return pd.DataFrame(rows).to_markdown(index=False, disable_numparse=True)
 
 
-def at_time_table(ok: pd.DataFrame, times: list[float]) -> str:
+GAIN_COLUMN = "gain over the second half (dB)"
+
+
+def at_time_table(ok: pd.DataFrame, times: list[float], gains: bool = False) -> str:
     """PSNR at each training time ``T`` read from each configuration's curves (mean ± std over
-    seeds); a configuration that never trained ``T`` s says so."""
+    seeds); a configuration that never trained ``T`` s says so. With ``gains``, the columns of
+    :func:`late_gain_table` too (steps, and the PSNR gained over their second half; – where a
+    curve cannot say), so one table holds both."""
     rows, keys = [], config_keys(ok)
     for key, g in ok.groupby(keys, dropna=False):
         row = key_row(keys, key)
         for t in times:
             row[f"PSNR at {t:g} s"] = V.at_time_cell(list(g.curve), t)
+        if gains:
+            got = [V.late_gain(c) for c in g.curve]
+            known = not any(v is None for v, _ in got)
+            row["steps"] = max(int(c[-1]["step"]) for c in g.curve) if known else "–"
+            row[GAIN_COLUMN] = V.mean_pm_std([v for v, _ in got]) if known else "–"
         rows.append(row)
-    return pd.DataFrame(rows).to_markdown(index=False)
+    return pd.DataFrame(rows).to_markdown(index=False, disable_numparse=True)
 
 
 def comparison_columns(c, label: str = "ΔPSNR", fmt: str = "+.2f") -> dict:
@@ -262,26 +293,133 @@ def paired_comparisons(ok: pd.DataFrame) -> str | None:
     return V.pairs_table(rows)
 
 
+VERDICT_MARKS = {V.BETTER: "▲", V.WORSE: "▼", V.NO_DIFFERENCE: "≈"}  # else "·": too few pairs
+MARKS_LEGEND = (
+    "Each entry: ΔPSNR of the row's A − the column's B [95% CI]; ▲ A better, ▼ A worse (the CI "
+    "excludes 0), ≈ no significant difference, · too few views × seeds for a verdict"
+)
+
+
+def paired_matrices(ok: pd.DataFrame) -> str | None:
+    """Every pair of :func:`paired_comparisons`, as one triangular matrix per field (its
+    integrators) and per integrator (its fields): A down, B across, each entry ΔPSNR, its
+    95 % CI and the verdict's mark (:data:`VERDICT_MARKS`); the views × seeds each entry pairs
+    are given once when they are the same for all, else in each entry."""
+    found = {}
+    for same, value, a_name, b_name, g in V.method_pairs(ok):
+        other = "integrator" if same == "field" else "field"
+        a, b = V.paired_samples(
+            pooled_per_view(g[g[other] == a_name]),
+            pooled_per_view(g[g[other] == b_name]),
+        )
+        if len(a):
+            found.setdefault((same, value), {})[(a_name, b_name)] = V.compare(a, b)
+    if not found:
+        return None
+    ns = {c.n for pairs in found.values() for c in pairs.values()}
+    one_n = len(ns) == 1
+    parts = [
+        MARKS_LEGEND
+        + (f"; every entry pairs {ns.pop()} views × seeds." if one_n else "; n: views × seeds."),
+        "",
+    ]
+    for (same, value), pairs in found.items():
+        a_names = sorted({a for a, _ in pairs})
+        b_names = sorted({b for _, b in pairs})
+        rows = []
+        for a in a_names:
+            row = {f"A \\ B ({'integrators' if same == 'field' else 'fields'})": a}
+            for b in b_names:
+                c = pairs.get((a, b))
+                row[b] = (
+                    ""
+                    if c is None
+                    else f"{c.mean:+.2f} [{c.low:+.2f}, {c.high:+.2f}] "
+                    f"{VERDICT_MARKS.get(c.verdict, '·')}" + ("" if one_n else f" n={c.n}")
+                )
+            rows.append(row)
+        parts += [
+            f"{same} `{value}`:",
+            "",
+            pd.DataFrame(rows).to_markdown(index=False, disable_numparse=True),
+            "",
+        ]
+    return "\n".join(parts).rstrip()
+
+
 def paired_comparisons_by_budget(ok: pd.DataFrame) -> str | None:
-    """:func:`paired_comparisons`, within each colour budget when n_color was swept."""
+    """:func:`paired_matrices`, within each colour budget when n_color was swept."""
     if not budget_swept(ok):
-        return paired_comparisons(ok)
+        return paired_matrices(ok)
     parts = []
     for n, g in ok.groupby("n_color"):
-        t = paired_comparisons(g)
+        t = paired_matrices(g)
         if t:
             parts += [f"n_color={int(n)}:", "", t, ""]
     return "\n".join(parts) or None
 
 
-def one_seed_note(ok: pd.DataFrame) -> str | None:
-    """The caveat of a report whose every configuration ran one seed."""
+def one_seed_note(ok: pd.DataFrame, pairs: bool = True) -> str | None:
+    """The caveat of a report whose every configuration ran one seed; ``pairs``: the report
+    has paired comparisons of this scene (else it says none could be made)."""
     if ok.empty or int(ok.groupby(config_keys(ok), dropna=False).seed.nunique().max()) > 1:
         return None
     return (
         "Every configuration here ran one seed: its rankings rest on that seed (seed-to-seed "
-        "spread is not measured; the paired comparisons below cover views only)."
+        "spread is not measured; "
+        + (
+            "the paired comparisons below cover views only). "
+            if pairs
+            else "no paired comparison: no two configurations share test views). "
+        )
+        + "For seed-to-seed spread, rerun with `seed=0,1,2`."
     )
+
+
+def _cell_name(key: dict) -> str:
+    name = f"{key['field']} × {key['integrator']}"
+    return name + (f" n_color={int(key['n_color'])}" if "n_color" in key else "")
+
+
+def takeaway(ok: pd.DataFrame) -> str | None:
+    """One scene's takeaway, computed from its records: the best configuration by PSNR (mean
+    over seeds), the paired verdict against the runner-up (when both share test views), and
+    the configuration that trained fastest."""
+    if ok.empty:
+        return None
+    keys = config_keys(ok)
+    g = ok.groupby(keys, dropna=False)
+    means = g.psnr.mean().sort_values(ascending=False, kind="stable")
+    seeds = g.seed.nunique()
+    first = key_row(keys, means.index[0])
+    text = f"best PSNR **{_cell_name(first)}** {means.iloc[0]:.2f} dB" + (
+        f" (mean of {seeds[means.index[0]]} seeds)" if seeds[means.index[0]] > 1 else ""
+    )
+    if len(means) > 1:
+        second = key_row(keys, means.index[1])
+        a = pooled_per_view(g.get_group(means.index[0]))
+        b = pooled_per_view(g.get_group(means.index[1]))
+        xa, xb = V.paired_samples(a, b)
+        text += f"; the runner-up {_cell_name(second)} {means.iloc[1]:.2f} dB"
+        if len(xa):
+            c = V.compare(xa, xb)
+            verdict = (
+                "ahead beyond noise"
+                if c.verdict == V.BETTER
+                else "not separated from it"
+                if c.verdict != V.WORSE
+                else "behind it on paired views"
+            )
+            text += (
+                f": the best is {verdict} (ΔPSNR {c.mean:+.2f} dB, 95% CI "
+                f"[{c.low:+.2f}, {c.high:+.2f}] over {c.n} views × seeds)"
+            )
+        else:
+            text += " (no shared test views: no paired verdict)"
+    t = g.train_s.mean().sort_values(kind="stable")
+    fast = key_row(keys, t.index[0])
+    text += f"; fastest to train: {_cell_name(fast)} {t.iloc[0]:.1f} s ({means[t.index[0]]:.2f} dB)"
+    return text + "."
 
 
 def seed_table(df: pd.DataFrame) -> str | None:
@@ -354,10 +492,15 @@ def seed_claims(df: pd.DataFrame) -> str | None:
     return pd.DataFrame(rows).to_markdown(index=False, disable_numparse=True)
 
 
-def papers_table() -> str:
+def papers_table(fields=None) -> str | None:
+    """The papers' published means of ``fields`` (every field with a paper when None); None
+    when none of them has one."""
     rows = [
         {"field": f, "paper": p, "PSNR": f"{psnr:.2f}", "SSIM": "" if s is None else f"{s:.3f}"}
         for f, p, psnr, s in PAPERS_PUBLISHED
+        if fields is None or f in set(fields)
     ]
+    if not rows:
+        return None
     # Formatted here: tabulate's number parsing would round SSIM to the PSNR's 2 places.
     return pd.DataFrame(rows).to_markdown(index=False, disable_numparse=True)

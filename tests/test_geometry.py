@@ -377,12 +377,18 @@ def test_export_and_compare_recheck_the_geometry_verdicts(tmp_path):
     ref_file = tmp_path / "ref.records.json.gz"
     assert report.main(["export", str(ref), str(ref_file)]) == 0
     # an identical rerun: every geometry verdict holds
-    rc, out, _ = run_compare(str(ref_file), str(_with_geometry(tmp_path / "same")))
+    same = str(_with_geometry(tmp_path / "same"))
+    rc, out, _ = run_compare(str(ref_file), same)
     assert rc == 0, out
-    assert "geometry comparisons (8: 8 hold, 0 changed, 0 reversed" in out
-    assert "4 verdicts and 8 on geometry, all hold" in out
+    assert "geometry verdicts (depth_error, floaters): 8 of 8 rechecked: 8 hold, 0 changed" in out
+    assert "4 of 4 verdicts rechecked and 8 of 8 on geometry, all hold" in out
+    rc, out, _ = run_compare(str(ref_file), same, "--full")
+    assert rc == 0 and "geometry comparisons (8: 8 hold, 0 changed, 0 reversed" in out
     # nerf's integrators swap depth errors: that depth verdict reverses, the exit status says so
-    rc, out, _ = run_compare(str(ref_file), str(_with_geometry(tmp_path / "flip", flip=True)))
+    flipped = str(_with_geometry(tmp_path / "flip", flip=True))
+    rc, out, _ = run_compare(str(ref_file), flipped)
+    assert rc == 1 and "Verdicts that do not hold:" in out and "depth_error" in out
+    rc, out, _ = run_compare(str(ref_file), flipped, "--full")
     assert rc == 1
     (line,) = [
         ln
@@ -393,5 +399,5 @@ def test_export_and_compare_recheck_the_geometry_verdicts(tmp_path):
     # an older reference (no geometry) still loads: geometry simply not in it
     old = tmp_path / "old.records.json.gz"
     assert report.main(["export", str(results(tmp_path / "old")), str(old)]) == 0
-    rc, out, _ = run_compare(str(old), str(tmp_path / "same"))
+    rc, out, _ = run_compare(str(old), str(tmp_path / "same"), "--full")
     assert rc == 0 and "Geometry not in the reference" in out

@@ -222,6 +222,16 @@ def write_split(
     return written
 
 
+def files_digest(meta: Mapping | None) -> str | None:
+    """A generated dataset's digest: sha256 over its per-file hashes (``meta["files"]``, what
+    ``nvs_meta.json`` lists; the metadata file itself is not among them), or None."""
+    files = (meta or {}).get("files")
+    if not files:
+        return None
+    text = json.dumps(sorted(files.items()), separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
 def write_metadata(root: Path, metadata: dict, files: list[str]) -> None:
     """Write ``nvs_meta.json``: ``metadata`` plus ``files`` (relative path -> sha256)."""
     root = Path(root)

@@ -47,37 +47,76 @@ def fov_from_focal(width: int, focal: float) -> float:
     return 2.0 * math.atan(0.5 * width / focal)
 
 
+# Decimal places every pose entry, ``camera_angle_x`` and the focal length of a generated
+# dataset are rounded to before they are rendered and written (scenes/generate.py), so the
+# bytes of ``transforms_*.json`` do not depend on the CPU: a last-bit difference in the trig
+# (libm has CPU-dependent code paths) moves a value across a rounding boundary only when it
+# lies within that bit of one, about 2e-7 per value at 9 decimals (docs/design.md §12). The
+# grid, 1e-9, is far below float32's resolution, which is what the renderer and training see.
+POSE_DECIMALS = 9
+
+
+def round_fixed(values, decimals: int = POSE_DECIMALS) -> np.ndarray:
+    """``values`` as float64 rounded to ``decimals`` places: Python's correctly rounded
+    decimal rounding, element by element (no SIMD kernel), with ``-0.0`` written as ``0.0``."""
+    a = np.asarray(values, dtype=np.float64)
+    flat = [round(float(x), decimals) + 0.0 for x in a.ravel()]
+    return np.array(flat, dtype=np.float64).reshape(a.shape)
+
+
+def _sub(a, b) -> tuple[float, float, float]:
+    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
+
+
+def _dot(a, b) -> float:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _cross(a, b) -> tuple[float, float, float]:
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def _unit(a) -> tuple[float, float, float]:
+    n = math.sqrt(_dot(a, a))
+    return (a[0] / n, a[1] / n, a[2] / n)
+
+
 def look_at(eye: np.ndarray, target=(0.0, 0.0, 0.0), up=(0.0, 0.0, 1.0)) -> np.ndarray:
     """Camera-to-world ``[4, 4]`` for a camera at ``eye`` looking at ``target`` (−Z forward).
 
     ``up`` is the world up direction (Blender scenes are Z-up). If the view direction is
     parallel to ``up`` another up vector is used so the pose stays well defined.
+
+    Computed on Python floats (IEEE-754 ``+ - * /`` and ``sqrt``, each correctly rounded, in a
+    fixed order), not NumPy's ``norm`` / ``cross``: those dispatch to BLAS and SIMD kernels
+    that differ between CPUs in their last bits, while this gives one result on every machine.
     """
-    eye = np.asarray(eye, dtype=np.float64)
-    target = np.asarray(target, dtype=np.float64)
-    up = np.asarray(up, dtype=np.float64)
-    back = eye - target  # camera +Z points away from what it looks at
-    norm = np.linalg.norm(back)
-    if norm == 0.0:
+    eye, target, up = (tuple(float(v) for v in np.asarray(x).ravel()) for x in (eye, target, up))
+    back = _sub(eye, target)  # camera +Z points away from what it looks at
+    if _dot(back, back) == 0.0:
         raise ValueError("look_at: eye and target coincide")
-    back /= norm
-    if abs(np.dot(back, up / np.linalg.norm(up))) > 1.0 - 1e-9:
-        up = np.array([0.0, 1.0, 0.0]) if abs(back[1]) < 0.9 else np.array([1.0, 0.0, 0.0])
-    right = np.cross(up, back)
-    right /= np.linalg.norm(right)
-    cam_up = np.cross(back, right)
+    back = _unit(back)
+    if abs(_dot(back, _unit(up))) > 1.0 - 1e-9:
+        up = (0.0, 1.0, 0.0) if abs(back[1]) < 0.9 else (1.0, 0.0, 0.0)
+    right = _unit(_cross(up, back))
+    cam_up = _cross(back, right)
     c2w = np.eye(4)
     c2w[:3, 0], c2w[:3, 1], c2w[:3, 2], c2w[:3, 3] = right, cam_up, back, eye
     return c2w
 
 
 def sphere_point(radius: float, azimuth: float, elevation: float) -> np.ndarray:
-    """Point on a Z-up sphere: azimuth around +Z from +X, elevation above the XY plane."""
-    return radius * np.array(
+    """Point on a Z-up sphere: azimuth around +Z from +X, elevation above the XY plane.
+
+    Scalar ``math`` functions (the platform libm), never NumPy's array trig, whose SIMD kernels
+    differ between CPUs in the last bits.
+    """
+    ce = math.cos(elevation)
+    return np.array(
         [
-            math.cos(elevation) * math.cos(azimuth),
-            math.cos(elevation) * math.sin(azimuth),
-            math.sin(elevation),
+            radius * (ce * math.cos(azimuth)),
+            radius * (ce * math.sin(azimuth)),
+            radius * math.sin(elevation),
         ]
     )
 

@@ -21,7 +21,7 @@ CONFIG_PATH = str(CONFIG_DIR)
 
 def run(cfg: DictConfig) -> dict:
     """Generate the dataset described by ``cfg`` (``scene``, ``out``, ``overwrite``)."""
-    from nvsbench.scenes.generate import generate_dataset
+    from nvsbench.scenes.generate import digest_note, generate_dataset, read_metadata
 
     scene = OmegaConf.to_container(cfg.scene, resolve=True)
     t0 = time.perf_counter()
@@ -32,6 +32,9 @@ def run(cfg: DictConfig) -> dict:
         f"nvs-scene: {scene['name']} {res}x{res}, {stats['n_views']} views -> {cfg.out} "
         f"in {total:.2f} s (rendering and writing {stats['seconds']:.2f} s)"
     )
+    note = digest_note(scene, read_metadata(cfg.out))
+    if note:
+        print(f"nvs-scene: {note}")
     return stats
 
 

@@ -41,18 +41,22 @@ import numpy as np
 
 from nvsbench.scenes.blender import (
     MESH_FILE,
+    METADATA_FILE,
     BlenderDataset,
+    files_digest,
     load_blender,
     verify_dataset,
     write_metadata,
     write_split,
 )
 from nvsbench.scenes.bricks import SCENE_AABB, SCENES, build_scene
-from nvsbench.scenes.cameras import focal_from_fov, hemisphere_poses, orbit_poses
+from nvsbench.scenes.cameras import focal_from_fov, hemisphere_poses, orbit_poses, round_fixed
+from nvsbench.scenes.machine import generation_machine
 
 # Bump when a change to the scenes, lights or renderer changes generated pixels: it is part of
-# the cache key and of every dataset's metadata.
-GENERATOR_VERSION = "3"
+# the cache key and of every dataset's metadata. 4: poses and intrinsics rounded to
+# cameras.POSE_DECIMALS places (one transforms_*.json on every CPU).
+GENERATOR_VERSION = "4"
 KINDS = ("generated", "blender")
 DEFAULTS = {
     "kind": "generated",
@@ -70,8 +74,9 @@ DEFAULTS = {
     "path": None,
     "downscale": 1,
 }
-# Fields that do not change generated files (loading options) stay out of the cache key.
-NOT_HASHED = ("path", "downscale", "kind")
+# Fields that do not change generated files (loading options, the digest a config expects)
+# stay out of the cache key.
+NOT_HASHED = ("path", "downscale", "kind", "expected_digest")
 # Permissions of a finished dataset folder (readable by everyone, like the files inside).
 DATASET_DIR_MODE = 0o755
 # Seed-stream offsets so train and val poses are independent draws from one seed.
@@ -98,8 +103,37 @@ def config_hash(cfg: Mapping) -> str:
     return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:12]
 
 
+def digest_note(scene_cfg: Mapping, meta: Mapping | None) -> str | None:
+    """One line when a generated dataset's digest is not the one its scene config expects.
+
+    ``scene_cfg["expected_digest"]`` maps a dataset config hash (:func:`config_hash`) to the
+    digest (``files_sha256``, or a prefix of it) that generation has; ``meta`` is the dataset's
+    ``nvs_meta.json``. None when they agree, or the config names no digest for this config hash
+    (an override, another generator version). Which files differ needs the reference's file
+    list: ``nvs-report compare`` names them from two records."""
+    expected = dict(scene_cfg.get("expected_digest") or {})
+    got = files_digest(meta)
+    want = str(expected.get(str((meta or {}).get("config_hash")), "")).lower()
+    if not want or got is None or got.startswith(want):
+        return None
+    return (
+        f"this machine generated {scene_cfg.get('name')} digest {got[:12]}, the config names "
+        f"{want[:12]} (docs/usage.md: datasets across machines)"
+    )
+
+
+def read_metadata(root) -> dict | None:
+    """A dataset folder's ``nvs_meta.json``, or None where it has none."""
+    p = Path(root) / METADATA_FILE
+    return json.loads(p.read_text()) if p.is_file() else None
+
+
 def camera_poses(cfg: Mapping) -> dict[str, np.ndarray]:
-    """``split -> [N, 4, 4]``: seeded hemisphere poses for train / val, an orbit for test."""
+    """``split -> [N, 4, 4]``: seeded hemisphere poses for train / val, an orbit for test.
+
+    Rounded to :data:`~nvsbench.scenes.cameras.POSE_DECIMALS` places, so the renderer and
+    ``transforms_*.json`` get the same values on every CPU (docs/design.md §12).
+    """
     out = {}
     for split, stream in (("train", TRAIN_STREAM), ("val", VAL_STREAM)):
         rng = np.random.default_rng([int(cfg["seed"]), stream])
@@ -117,7 +151,14 @@ def camera_poses(cfg: Mapping) -> dict[str, np.ndarray]:
     out["test"] = orbit_poses(
         int(cfg["n_test"]), float(cfg["radius"]), float(cfg["test_elevation_deg"])
     )
-    return out
+    return {split: round_fixed(p) for split, p in out.items()}
+
+
+def camera_intrinsics(cfg: Mapping) -> tuple[float, float]:
+    """``(camera_angle_x, focal)`` of a generated scene, radians and pixels, both rounded like
+    the poses: the angle is written, the focal (from ``tan``, a libm call) is rendered with."""
+    angle = float(round_fixed(math.radians(float(cfg["fov_deg"]))))
+    return angle, float(round_fixed(focal_from_fov(int(cfg["resolution"]), angle)))
 
 
 def _write_dataset(cfg: dict, root: Path) -> dict:
@@ -127,13 +168,15 @@ def _write_dataset(cfg: dict, root: Path) -> dict:
     t0 = time.perf_counter()
     scene = build_scene(cfg["name"])
     res = int(cfg["resolution"])
-    angle = math.radians(float(cfg["fov_deg"]))
-    focal = focal_from_fov(res, angle)
+    angle, focal = camera_intrinsics(cfg)
     poses = camera_poses(cfg)
     # One renderer for the whole dataset: all splits' cameras in one call.
     names = [k for k, p in poses.items() if len(p)]
     all_poses = np.concatenate([poses[k] for k in names])
-    rgba, depth = render_views(scene, all_poses, res, res, focal, int(cfg["supersample"]))
+    gl: dict = {}
+    rgba, depth = render_views(
+        scene, all_poses, res, res, focal, int(cfg["supersample"]), gl_info=gl
+    )
     files: list[str] = []
     start = 0
     for split in names:
@@ -155,6 +198,9 @@ def _write_dataset(cfg: dict, root: Path) -> dict:
         "depth": "float32 [H, W] per view, distance along the camera's -Z axis, 0 = no hit",
         "alpha": "straight (unassociated); composite = rgb*a + (1-a)",
         "n_views": n_views,
+        # what can make another machine's generation differ (docs/usage.md: datasets across
+        # machines); nvs_meta.json is not among the files the dataset digest covers
+        "generated_on": generation_machine(gl or None),
     }
     write_metadata(root, meta, files)
     return {"seconds": time.perf_counter() - t0, "n_views": n_views}

@@ -29,6 +29,7 @@ What comes out, per view:
 
 from __future__ import annotations
 
+import math
 import os
 
 if "PYOPENGL_PLATFORM" not in os.environ:
@@ -41,6 +42,7 @@ import trimesh  # noqa: E402
 from nvsbench.scenes.blender import downsample_premultiplied  # noqa: E402
 from nvsbench.scenes.bricks import BrickScene  # noqa: E402
 from nvsbench.scenes.cameras import look_at  # noqa: E402
+from nvsbench.scenes.machine import gl_strings  # noqa: E402
 
 # Fixed world lights: (position the light shines from, towards the origin; intensity).
 # A key light, a weaker fill from the opposite side and a rim light from behind-above.
@@ -138,6 +140,7 @@ def render_views(
     focal: float,
     supersample: int = 2,
     two_backgrounds: bool | None = None,
+    gl_info: dict | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Render every camera of ``poses`` ``[N, 4, 4]`` (camera-to-world, OpenGL convention).
 
@@ -147,7 +150,8 @@ def render_views(
 
     ``two_backgrounds`` forces (True) or skips (False) the black + white matting render; by
     default it is used exactly when the scene has transparent parts. One ``OffscreenRenderer``
-    serves all views and is deleted afterwards.
+    serves all views and is deleted afterwards; a ``gl_info`` dict is filled with its OpenGL
+    context's strings (:func:`~nvsbench.scenes.machine.gl_strings`: the Mesa version).
     """
     poses = np.asarray(poses, dtype=np.float64)
     if poses.ndim != 3 or poses.shape[1:] != (4, 4):
@@ -157,7 +161,10 @@ def render_views(
     s = int(supersample)
     hh, ww = height * s, width * s
     sc = _pyrender_scene(scene)
-    far = float(np.linalg.norm(poses[:, :3, 3], axis=-1).max()) + Z_FAR_MARGIN
+    # Python floats, not np.linalg.norm: one far plane (and so one depth linearisation) on
+    # every CPU for the same poses.
+    far = max(math.sqrt(x * x + y * y + z * z) for x, y, z in poses[:, :3, 3].tolist())
+    far += Z_FAR_MARGIN
     cx, cy = 0.5 * ww, 0.5 * hh
     depth_shift = 0.0 if s % 2 else 0.5  # odd factors already have a fine pixel at the centre
     cam = pyrender.IntrinsicsCamera(
@@ -196,6 +203,8 @@ def render_views(
             _, d = renderer.render(sc, flags=pyrender.RenderFlags.SEG, seg_node_map=seg_map)
             cam.cx, cam.cy = cx, cy
             depth[k] = np.asarray(d, dtype=np.float32)[s // 2 :: s, s // 2 :: s]
+        if gl_info is not None:
+            gl_info.update(gl_strings() or {})
     finally:
         renderer.delete()
     return rgba, depth

@@ -119,3 +119,29 @@ def test_sweep_rule_and_torch_backend_stay_out_of_the_cell_identity():
         assert other["integrator"]["backend"] == other["integrator"]["impl"]["backend"] == backend
     default = compose_bench("field=gaussians", "integrator=splat")
     assert default.integrator.backend == "numba"
+
+
+def test_expected_digest_stays_out_of_the_cell_identity():
+    """The dataset digest a scene config expects (configs/scene/lego_truck.yaml) checks the data,
+    it does not choose it: the identity's scene block is the one the committed reference records
+    were made with, so every existing cell keeps its config hash."""
+    import gzip
+    import json
+
+    from nvsbench.bench.cell.run import identity_config
+    from nvsbench.bench.records.results import config_hash
+
+    cfg = compose_bench("scene=lego_truck")
+    assert cfg.scene.expected_digest
+    ident = identity_config(cfg, "cpu")
+    assert "expected_digest" not in ident["scene"]
+    with open_dict(cfg):
+        del cfg.scene["expected_digest"]
+    assert config_hash(identity_config(cfg, "cpu")) == config_hash(ident)
+    ref = json.loads(
+        gzip.decompress((CONFIGS.parent / "reports" / "quick.records.json.gz").read_bytes())
+    )
+    truck = [
+        r["config"]["scene"] for r in ref["records"] if r["config"]["scene"]["name"] == "lego_truck"
+    ]
+    assert truck and all(scene == ident["scene"] for scene in truck)

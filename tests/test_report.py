@@ -144,6 +144,10 @@ def test_provenance_names_the_cpu_kernels_the_records_ran_on(tmp_path):
     from nvsbench.bench.records.results import machine_info
 
     assert machine_info("cpu")["cpu_capability"] == torch.backends.cpu.get_cpu_capability()
+    # what can explain a bit difference: NumPy's SIMD dispatch and the CPU's vector extensions
+    simd, ext = machine_info("cpu")["numpy_simd"], machine_info("cpu")["cpu_vector_extensions"]
+    assert simd is None or (simd["baseline"] and isinstance(simd["dispatched"], list))
+    assert ext is None or all(isinstance(f, str) for f in ext)
     results = tmp_path / "results"
     for i, (field, cap) in enumerate([("nerf", "AVX2"), ("dvgo", "AVX512"), ("ngp", None)]):
         path = make_record(results, field, "quadrature", 20.0 + i)

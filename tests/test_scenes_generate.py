@@ -5,6 +5,7 @@ import math
 import os
 import subprocess
 import sys
+import types
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +14,8 @@ import torch
 import trimesh
 from conftest import TINY_SCENE, scene_config
 
+from nvsbench.scenes import cameras
+from nvsbench.scenes import generate as G
 from nvsbench.scenes.blender import METADATA_FILE, load_blender, verify_dataset
 from nvsbench.scenes.bricks import SCENE_AABB
 from nvsbench.scenes.cameras import generate_rays
@@ -21,10 +24,12 @@ from nvsbench.scenes.generate import (
     cached_dataset_dir,
     camera_poses,
     config_hash,
+    digest_note,
     generate_dataset,
     load_scene,
     resolve_config,
 )
+from nvsbench.scenes.machine import cpu_vector_extensions
 
 REPO = Path(__file__).resolve().parent.parent
 MICRO = {"resolution": 16, "n_train": 2, "n_val": 1, "n_test": 1}
@@ -48,6 +53,10 @@ def test_fixtures(lego_brick_32, lego_truck_32):
         assert (ds.root / "mesh.ply").is_file()
         assert ds.metadata["generator_version"] == GENERATOR_VERSION
         assert ds.metadata["config"]["resolution"] == 32
+        # the machine that generated it: the OpenGL renderer (Mesa llvmpipe names its version)
+        gen = ds.metadata["generated_on"]
+        assert set(gen) == {"opengl", "numpy_simd", "cpu_vector_extensions"}
+        assert gen["opengl"]["renderer"] and gen["opengl"]["version"]
 
 
 def test_saved_depth_poses_and_mesh_agree(lego_truck_32):
@@ -91,6 +100,7 @@ def test_config_hash_keys_pixels_only():
     h = config_hash(base)
     assert len(h) == 12
     assert config_hash({**base, "downscale": 2}) == h
+    assert config_hash({**base, "expected_digest": {h: "ab" * 32}}) == h
     assert config_hash({**base, "resolution": 128}) != h
     assert config_hash({**base, "seed": 1}) != h
 
@@ -220,3 +230,121 @@ def test_generation_in_two_processes_gives_identical_files(tmp_path):
     differ = sorted(f for f in set(a) | set(b) if a.get(f) != b.get(f))
     assert not differ, f"{len(differ)} files differ between generations: {differ}"
     assert files_digest(metas[0]) == files_digest(metas[1])
+
+
+# --- One generation on every machine ---------------------------------------------------------
+
+# The math the poses and intrinsics come from that another CPU may round differently: libm's
+# trig (it has CPU-dependent code paths) and, standing in for NumPy's SIMD and BLAS kernels,
+# every entry of the poses before they are rounded.
+NOISY_MATH = ("sin", "cos", "tan", "asin", "acos", "atan", "atan2")
+
+
+def _pose_noise(monkeypatch, direction: float) -> None:
+    """One ulp towards ``direction`` on every trig result of scenes/cameras.py and
+    scenes/generate.py and on every entry of the unrounded poses."""
+
+    def nudged(f):
+        return lambda *a: math.nextafter(f(*a), direction)
+
+    noisy = types.SimpleNamespace(**{n: getattr(math, n) for n in dir(math) if n[0] != "_"})
+    for name in NOISY_MATH:
+        setattr(noisy, name, nudged(getattr(math, name)))
+    monkeypatch.setattr(cameras, "math", noisy)
+    monkeypatch.setattr(G, "math", noisy)
+    for name in ("hemisphere_poses", "orbit_poses"):
+        f = getattr(G, name)
+        monkeypatch.setattr(G, name, lambda *a, f=f, **k: np.nextafter(f(*a, **k), direction))
+
+
+def test_an_ulp_of_noise_in_the_pose_math_changes_no_written_file(tmp_path, monkeypatch):
+    """Poses and intrinsics are rounded (cameras.POSE_DECIMALS) before they are rendered and
+    written, so an ulp more or less in that math leaves every file of the dataset byte-identical
+    (transforms_*.json, images, depth, mesh); without the rounding the same noise reaches
+    transforms_*.json, so the noise is real and the check can fail."""
+    cfg = scene_config("lego_brick", resolution=16, n_train=4, n_val=1, n_test=2)
+
+    def files(out: str) -> dict:
+        generate_dataset(cfg, tmp_path / out)
+        return json.loads((tmp_path / out / METADATA_FILE).read_text())["files"]
+
+    clean = files("clean")
+    for label, direction in (("up", math.inf), ("down", -math.inf)):
+        with monkeypatch.context() as mp:
+            _pose_noise(mp, direction)
+            noisy = files(label)
+        differ = sorted(f for f in clean if clean[f] != noisy.get(f))
+        assert noisy.keys() == clean.keys() and not differ, f"noise {label} changed {differ}"
+
+    def unrounded(values, decimals=0):
+        return np.asarray(values, dtype=np.float64)
+
+    monkeypatch.setattr(G, "round_fixed", unrounded)
+    raw = files("raw")
+    _pose_noise(monkeypatch, math.inf)
+    raw_noisy = files("raw_noisy")
+    transforms = [f for f in raw if f.startswith("transforms_")]
+    assert len(transforms) == 3
+    assert all(raw[f] != raw_noisy[f] for f in transforms)
+
+
+def test_round_fixed_is_decimal_rounding_without_negative_zero():
+    got = cameras.round_fixed([[0.1234567894999, -1e-12], [2.0000000005001, -0.0]])
+    np.testing.assert_array_equal(got, [[0.123456789, 0.0], [2.000000001, 0.0]])
+    assert not np.signbit(got).any()
+    poses = camera_poses(resolve_config(scene_config("lego_truck")))
+    for p in poses.values():  # what is written is what rounding gives: a fixed point
+        np.testing.assert_array_equal(cameras.round_fixed(p), p)
+
+
+def test_digest_note_names_both_digests_only_when_they_differ():
+    files = {"a.png": "1" * 64, "transforms_test.json": "2" * 64}
+    meta = {"files": files, "config_hash": "4eec138aec7b"}
+    got = G.files_digest(meta)
+    cfg = {"name": "lego_truck", "expected_digest": {"4eec138aec7b": got}}
+    assert digest_note(cfg, meta) is None
+    assert digest_note({**cfg, "expected_digest": {"4eec138aec7b": got[:12]}}, meta) is None
+    assert digest_note({"name": "lego_truck"}, meta) is None  # the config names none
+    other = {"4eec138aec7b": "f" * 64}
+    assert digest_note({**cfg, "expected_digest": other}, {**meta, "config_hash": "0" * 12}) is None
+    line = digest_note({**cfg, "expected_digest": other}, meta)
+    assert line == (
+        f"this machine generated lego_truck digest {got[:12]}, the config names ffffffffffff "
+        "(docs/usage.md: datasets across machines)"
+    )
+
+
+def test_scene_configs_expect_their_own_generation():
+    """Each expected digest is keyed by the config hash that config generates today: a new
+    generator version must come with the digests of its generation."""
+    for name in ("lego_truck", "lego_city"):
+        cfg = scene_config(name)
+        assert list(cfg["expected_digest"]) == [config_hash(resolve_config(cfg))]
+        (digest,) = cfg["expected_digest"].values()
+        assert len(digest) == 64 and int(digest, 16) >= 0
+
+
+def test_nvs_scene_says_when_this_machine_generates_another_digest(tmp_path, capsys):
+    from omegaconf import OmegaConf
+
+    from nvsbench.scenes.cli import run
+
+    scene = resolve_config(scene_config("lego_brick", **MICRO))
+    scene["expected_digest"] = {config_hash(scene): "0" * 64}
+    run(OmegaConf.create({"scene": scene, "out": str(tmp_path / "a"), "overwrite": False}))
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == 2 and lines[1].startswith("nvs-scene: this machine generated lego_brick")
+    assert "the config names 000000000000 (docs/usage.md: datasets across machines)" in lines[1]
+    digest = G.files_digest(json.loads((tmp_path / "a" / METADATA_FILE).read_text()))
+    scene["expected_digest"] = {config_hash(scene): digest}
+    run(OmegaConf.create({"scene": scene, "out": str(tmp_path / "b"), "overwrite": False}))
+    assert len(capsys.readouterr().out.splitlines()) == 1  # the same digest: nothing to say
+
+
+def test_cpu_vector_extensions_from_cpuinfo(tmp_path):
+    info = tmp_path / "cpuinfo"
+    info.write_text("processor\t: 0\nflags\t\t: fpu sse2 avx2 fma avx512f lm ssse3\n")
+    assert cpu_vector_extensions(info) == ["avx2", "avx512f", "fma", "sse2", "ssse3"]
+    info.write_text("processor\t: 0\nFeatures\t: fp asimd sve\n")  # Arm
+    assert cpu_vector_extensions(info) == ["asimd", "sve"]
+    assert cpu_vector_extensions(tmp_path / "missing") is None

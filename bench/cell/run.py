@@ -76,6 +76,8 @@ def identity_config(cfg: DictConfig, device: str) -> dict:
         conf.pop(k, None)
     conf["field"].pop("steps", None)
     conf["field"].pop("sweep_with", None)  # which sweeps run the field, not what it measures
+    # the digest a scene config expects checks the data, it does not choose it
+    (conf.get("scene") or {}).pop("expected_digest", None)
     if conf["integrator"].get("backend") == "torch":  # splat's torch route: its earlier hash
         conf["integrator"].pop("backend")
         conf["integrator"]["impl"].pop("backend", None)
@@ -179,10 +181,13 @@ def record_header(cell: Cell) -> R.Record:
 
 def load_data(cell: Cell) -> CellData:
     """Step *load data*: generate or reuse the dataset; training rays and the scored test views."""
-    from nvsbench.scenes.generate import load_scene
+    from nvsbench.scenes.generate import digest_note, load_scene
 
     cfg = cell.cfg
     dataset = load_scene(cfg.scene, cfg.cache_dir)
+    note = digest_note(cfg.scene, dataset.metadata)
+    if note:
+        print(f"[nvs-bench] {note}", file=sys.stderr)
     train_split, test_split = dataset.split("train"), dataset.split("test")
     n_test = cfg.budget.get("test_views")
     n_test = len(test_split.images) if n_test is None else int(n_test)
@@ -205,6 +210,8 @@ def load_data(cell: Cell) -> CellData:
         # per file, so that a reproduction check names the files that differ
         # (bench/records/reproduce.py)
         "files": R.short_file_digests(dataset.metadata),
+        # where those files were made: what can explain another digest (scenes/machine.py)
+        "generated_on": (dataset.metadata or {}).get("generated_on"),
     }
     curve_rays, curve_set = curve_data(cfg, dataset)
     truth = truth_from_dataset(dataset, test_rays.image_shape[0])

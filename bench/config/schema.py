@@ -96,6 +96,9 @@ SCENE_GENERATED = {
     "max_elevation_deg": number(ge=-90, le=90, required=False),
     "supersample": integer(1, required=False),
     "seed": integer(0, SEED_MAX, required=False),
+    "expected_digest": mapping(
+        required=False, null=True, note="dataset config hash -> the files_sha256 its generation has"
+    ),
 }
 SCENE_BLENDER = {**SCENE_COMMON, "suite": text(null=True, required=False)}
 

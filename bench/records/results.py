@@ -54,6 +54,9 @@ class DatasetInfo(TypedDict):
     checksum: str | None  # the generating config's hash
     files_sha256: str | None  # sha256 over the per-file hashes (see files_digest)
     files: NotRequired[dict[str, str] | None]  # relative path -> first 16 hex of its sha256
+    # the machine that generated the files (nvs_meta.json's generated_on: OpenGL renderer, NumPy
+    # SIMD level, CPU vector extensions); None for datasets written before it was recorded
+    generated_on: NotRequired[dict | None]
 
 
 class Calibration(TypedDict, total=False):
@@ -294,12 +297,11 @@ def find_records(root: Path) -> tuple[list[Record], list[str]]:
 
 
 def files_digest(meta: dict | None) -> str | None:
-    """sha256 over a generated dataset's per-file hashes (``meta["files"]``), or None."""
-    files = (meta or {}).get("files")
-    if not files:
-        return None
-    text = json.dumps(sorted(files.items()), separators=(",", ":"))
-    return hashlib.sha256(text.encode()).hexdigest()
+    """sha256 over a generated dataset's per-file hashes (``meta["files"]``), or None
+    (:func:`nvsbench.scenes.blender.files_digest`, which ``nvs-scene`` checks too)."""
+    from nvsbench.scenes.blender import files_digest as digest
+
+    return digest(meta)
 
 
 FILE_DIGEST_CHARS = 16  # enough to tell two versions of a file apart
@@ -364,6 +366,7 @@ def machine_info(device: str, cpu_kernels: str | None = None) -> dict:
     import torch
 
     from nvsbench.bench.cell.threads import wait_policy
+    from nvsbench.scenes.machine import cpu_vector_extensions, numpy_simd
 
     info = {
         "device": device,
@@ -381,6 +384,11 @@ def machine_info(device: str, cpu_kernels: str | None = None) -> dict:
         "aten_cpu_capability_env": os.environ.get("ATEN_CPU_CAPABILITY"),
         # how idle OpenMP workers wait (bench.cell.threads): PASSIVE sleeps, the default spins
         **wait_policy(),
+        # what can make this machine's numbers (or a dataset it generates) differ in bits:
+        # NumPy's SIMD dispatch level and the CPU's vector extensions (scenes/machine.py; the
+        # OpenGL renderer that drew the dataset is in the dataset block's generated_on)
+        "numpy_simd": numpy_simd(),
+        "cpu_vector_extensions": cpu_vector_extensions(),
     }
     if device.startswith("cuda") and torch.cuda.is_available():
         info["gpu"] = torch.cuda.get_device_name(0)

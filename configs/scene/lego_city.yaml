@@ -17,3 +17,12 @@ supersample: 2          # render at 2x and area-average premultiplied colour (an
 seed: 0
 path: null
 downscale: 1
+# The dataset digest this config generates, keyed by the dataset's config hash (the cache
+# folder's suffix: every field that changes the files, and the generator version), so an
+# override (scene.resolution=32) or a new generator version expects nothing. The digest is
+# files_sha256, sha256 over the files' hashes in nvs_meta.json; generator version 4 rounds the
+# poses, one generation on every CPU (reports made before it name older digests). nvs-scene
+# and nvs-bench say so in one line when this machine generates another (docs/usage.md:
+# datasets across machines). Not part of the cache key or of any cell's identity.
+expected_digest:
+  "b1f274d7778a": aa4e8dccfab40a042b5d94b0f8269482af30587215e2dca00c8e80ccacd435c9

@@ -28,7 +28,7 @@ from nvsbench.bench.report.figures import (
     view_files,
 )
 from nvsbench.bench.report.frame import budget_swept, pooled_per_view
-from nvsbench.bench.report.tables import comparison_columns, heat_frame, heat_table
+from nvsbench.bench.report.tables import comparison_columns, fold, heat_frame, heat_table
 from nvsbench.bench.stats import geometry as G
 from nvsbench.bench.stats import verdicts as V
 
@@ -301,7 +301,8 @@ def _scene_lines(scene, g: pd.DataFrame, fig_dir: Path, md_dir: Path) -> list[st
             f"![depth-error heat map: Δ to each field's lowest]({_rel(p, md_dir)})",
             "",
         ]
-    lines += ["Geometry figures, the mean over seeds:", "", means_table(g), ""]
+    lines += ["Geometry figures, the mean over seeds:", ""]
+    lines += fold(means_table(g), "Every cell's geometry figures")
     parts = g.groupby("n_color") if swept else [(None, g)]
     rows = []
     for n, part in parts:
@@ -314,8 +315,7 @@ def _scene_lines(scene, g: pd.DataFrame, fig_dir: Path, md_dir: Path) -> list[st
             "when the CI of A − B lies below 0), beside the pair's PSNR verdict; opposite: "
             "one says better where the other says worse.",
             "",
-            V.pairs_table(rows),
-            "",
+            *fold(V.pairs_table(rows), "Every pair's depth-error and floaters verdict"),
             f"Opposite colour and geometry verdicts: {len(opposite)} of {len(rows)}"
             + (
                 ": " + "; ".join(f"{r['A']} vs {r['B']} ({r['figure']})" for r in opposite) + "."

@@ -94,7 +94,7 @@ def test_nvs_oned_help_lists_no_group_of_the_matrix():
 
 
 def test_nvs_report_help_lists_its_subcommands(capsys):
-    from nvsbench.bench.records.reproduce import SUBCOMMANDS
+    from nvsbench.bench.records.console import SUBCOMMANDS
     from nvsbench.bench.report.writer import main
 
     text = argparse_help(capsys, main)

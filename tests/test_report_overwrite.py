@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 from records_helpers import PROTOCOL, record, write_record
 
-from nvsbench.bench.records import reproduce
+from nvsbench.bench.records import console
 from nvsbench.bench.report import overwrite
 from nvsbench.bench.report import writer as report
 
@@ -92,9 +92,9 @@ def test_tracked_figures_or_page_count_as_the_report(tmp_path):
 def test_export_refuses_a_tracked_reference_without_overwrite(tmp_path, capsys):
     repo = _repo(tmp_path / "repo", "reports/quick.records.json.gz")
     results, out = _results(tmp_path / "results"), repo / "reports" / "quick.records.json.gz"
-    assert reproduce.export_main([str(results), str(out)]) == 2
+    assert console.export_main([str(results), str(out)]) == 2
     assert "--overwrite" in capsys.readouterr().err
-    assert reproduce.export_main([str(results), str(out), "--overwrite"]) == 0
+    assert console.export_main([str(results), str(out), "--overwrite"]) == 0
 
 
 @needs_git

@@ -35,7 +35,7 @@ class Front:
 
 
 # Keyed by the parser's ``prog``. ``nvs-report``'s subcommands are dispatched by the first
-# argument (``bench.records.reproduce.SUBCOMMANDS``; a test keeps the two lists equal).
+# argument (``bench.records.console.SUBCOMMANDS``; a test keeps the two lists equal).
 FRONT: dict[str, Front] = {
     "nvs-report": Front(
         "nvs-report turns the result records of a results folder into a markdown report.",

@@ -1,35 +1,44 @@
-"""Did a rerun reproduce a reference? Compact reference records, and the check against them.
+"""Did a rerun reproduce a reference? The check of one run against another.
 
 The reference records a committed report travels with are written and read by
-:mod:`nvsbench.bench.records.reference` (``nvs-report export``, :func:`export_main`).
+:mod:`nvsbench.bench.records.reference` (``nvs-report export``); the command lines are in
+:mod:`nvsbench.bench.records.console`, the matching of cells and the rechecked verdicts in
+:mod:`nvsbench.bench.records.rechecks`.
 
-``nvs-report compare REFERENCE RESULTS`` (:func:`compare_main`) matches the cells of two sides
-(each a reference file or a results folder) by configuration, the identity config less the keys
-that name the machine (:data:`MACHINE_KEYS`), so a cell at another device, thread count or CPU
-kernel width is the same cell. Per cell it prints ΔPSNR / ΔSSIM and whether the difference is
-inside what the reference shows as noise: twice the seed-to-seed standard deviation of that
-configuration where the reference ran several seeds, else the stated tolerance
-(:data:`TOLERANCE_PSNR_DB`, :data:`TOLERANCE_SSIM`). Then it recomputes every paired comparison
-of the reference (the report's, :func:`nvsbench.bench.stats.verdicts.method_pairs`) on both sides
-and says whether each verdict holds. It prints one screen (the counts, what ran differently, the
-cells outside noise and the verdicts that changed); ``--full`` prints the per-cell and per-verdict
-tables, ``-o FILE`` writes them. Exit 0 when every verdict was rechecked and holds, 1 when one
-changed, 3 when all rechecked hold but part of the reference was not rerun (its cells, or
-verdicts with a side missing), 2 on unusable input (no such file, not records, nothing in
-common).
+``nvs-report compare REFERENCE RESULTS`` matches the cells of two sides (each a reference file
+or a results folder) by configuration, the identity config less the keys that name the machine,
+so a cell at another device, thread count or CPU kernel width is the same cell. Per cell it
+prints ΔPSNR / ΔSSIM and whether the difference is inside what the reference shows as noise:
+twice the seed-to-seed standard deviation of that configuration where the reference ran several
+seeds, else the stated tolerance (:data:`TOLERANCE_PSNR_DB`, :data:`TOLERANCE_SSIM`). Then it
+recomputes every paired comparison of the reference on both sides and says whether each verdict
+holds. It prints one screen (the counts, what ran differently, the cells outside noise and the
+verdicts that changed); ``--full`` prints the per-cell and per-verdict tables, ``-o FILE``
+writes them. Exit 0 when every verdict was rechecked and holds, 1 when one changed, 3 when all
+rechecked hold but part of the reference was not rerun (its cells, or verdicts with a side
+missing), 2 on unusable input (no such file, not records, nothing in common).
 """
 
 from __future__ import annotations
 
-import sys
-from collections.abc import Sequence
 from dataclasses import dataclass
 from dataclasses import field as dataclass_field
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
+from nvsbench.bench.records.rechecks import (
+    CHANGED,
+    GEOMETRY_VERDICTS,
+    HOLDS,
+    NOT_RERUN,
+    REVERSED,
+    VerdictCheck,
+    by_key,
+    configuration_key,
+    label,
+    verdict_checks,
+)
 from nvsbench.bench.records.reference import (  # noqa: F401  (re-exported for callers)
     REFERENCE_FORMAT,
     Side,
@@ -38,15 +47,9 @@ from nvsbench.bench.records.reference import (  # noqa: F401  (re-exported for c
     reference_path,
     write_reference,
 )
-from nvsbench.bench.records.results import (
-    STATUS_OK,
-    config_hash,
-    find_records,
-)
+from nvsbench.bench.records.results import STATUS_OK
 from nvsbench.bench.stats import verdicts as V
 
-# Identity-config keys that name the machine, not the measurement: cells match without them.
-MACHINE_KEYS = ("device",)
 # A configuration's noise where the reference ran one seed of it. The quick budget turns a
 # rounding-level change (another CPU kernel width, a regenerated dataset whose edge pixels moved)
 # into up to 0.41 dB (mean 0.04-0.07) on one seed (docs/design.md §12): a difference inside this
@@ -74,46 +77,10 @@ RUN_KEYS = {
     "data": ("dataset", "files_sha256"),
 }
 EXACT, INSIDE, OUTSIDE = "exact", "inside noise", "OUTSIDE noise"
-HOLDS, CHANGED, REVERSED = "holds", "CHANGED", "REVERSED"
-# The geometry figures whose paired verdicts are rechecked (stats/geometry.py; lower is better).
-GEOMETRY_VERDICTS = ("depth_error", "floaters")
-NOT_RERUN = "not in rerun"
 # The exit status when every rechecked verdict holds but part of the reference was not rerun.
 EXIT_PARTIAL = 3
 # Cells outside noise, failed cells and changed verdicts named on the one-screen summary.
 MAX_NAMED = 8
-
-
-# --- Matching cells ---
-
-
-def match_key(rec: dict) -> str:
-    """A cell's configuration, whatever machine ran it: the identity config's hash without
-    :data:`MACHINE_KEYS`."""
-    conf = {k: v for k, v in rec["config"].items() if k not in MACHINE_KEYS}
-    return config_hash(conf)
-
-
-def configuration_key(rec: dict) -> str:
-    """The configuration a cell is one seed of."""
-    conf = {k: v for k, v in rec["config"].items() if k not in (*MACHINE_KEYS, "seed")}
-    return config_hash(conf)
-
-
-def by_key(records: list[dict]) -> tuple[dict[str, dict], list[str]]:
-    """``{match_key: record}`` and the cells seen twice (the first is kept)."""
-    out, dupes = {}, []
-    for r in records:
-        k = match_key(r)
-        if k in out:
-            dupes.append(r["cell"])
-            continue
-        out[k] = r
-    return out, dupes
-
-
-def label(rec: dict) -> str:
-    return f"{rec.get('scene')}/{rec['cell']}"
 
 
 # --- Per cell ---
@@ -203,104 +170,6 @@ def cell_diffs(ref: dict[str, dict], new: dict[str, dict], tol=None) -> list[Cel
         )
     rows.sort(key=lambda c: (c.scene, c.field, c.integrator, c.budget, c.seed))
     return rows
-
-
-# --- Verdicts ---
-
-
-def _frame(records: list[dict], metric: str = "psnr") -> pd.DataFrame:
-    """One row per ok record: what the report's paired comparisons group and pair on (the
-    per-view ``metric``, PSNR unless named; views without it are left out)."""
-    rows = []
-    for r in records:
-        if r["status"] != STATUS_OK:
-            continue
-        pv = (r.get("metrics") or {}).get("per_view") or []
-        rows.append(
-            {
-                "scene": r.get("scene"),
-                "budget": r.get("budget"),
-                "field": r.get("field"),
-                "integrator": r.get("integrator"),
-                "n_color": ((r.get("config") or {}).get("integrator") or {}).get("n_color"),
-                "seed": r["seed"],
-                "key": match_key(r),
-                "per_view": {
-                    (r["seed"], i): v[metric] for i, v in enumerate(pv) if v.get(metric) is not None
-                },
-            }
-        )
-    return pd.DataFrame(rows)
-
-
-def _pooled(g: pd.DataFrame) -> dict:
-    out: dict = {}
-    for pv in g.per_view:
-        out.update(pv)
-    return out
-
-
-@dataclass
-class VerdictCheck:
-    context: str  # scene, budget (and n_color when swept)
-    same: str  # "field" or "integrator"
-    value: str
-    a: str
-    b: str
-    ref: V.Comparison
-    new: V.Comparison | None  # None: a side of the pair is not in the rerun
-    outcome: str  # HOLDS | CHANGED | REVERSED | "not in rerun"
-
-
-def _outcome(ref: str, new: str) -> str:
-    if ref == new:
-        return HOLDS
-    if {ref, new} == {V.BETTER, V.WORSE}:
-        return REVERSED
-    return CHANGED
-
-
-def verdict_checks(
-    ref_records: list[dict], new_by_key: dict[str, dict], metric: str = "psnr"
-) -> list[VerdictCheck]:
-    """Every paired comparison of the reference (as its report makes them: per scene and budget,
-    within each colour budget when one was swept), and the same pair's on the rerun's matching
-    cells, over the (seed, view) pairs the rerun has; on PSNR, or on the per-view ``metric``
-    (a reference without it gives none)."""
-    ref = _frame(ref_records, metric)
-    if ref.empty:
-        return []
-    new = _frame(list(new_by_key.values()), metric)
-    new_pv = dict(zip(new.key, new.per_view, strict=True)) if not new.empty else {}
-    out = []
-    for (scene, budget), sg in ref.groupby(["scene", "budget"], sort=True):
-        swept = int(sg.groupby(["field", "integrator"]).n_color.nunique(dropna=True).max()) > 1
-        parts = sg.groupby("n_color") if swept else [(None, sg)]
-        for n_color, g in parts:
-            ctx = f"{scene} {budget}" + (f" n_color={int(n_color)}" if swept else "")
-            for same, value, a_name, b_name, grp in V.method_pairs(g):
-                other = "integrator" if same == "field" else "field"
-                ga, gb = grp[grp[other] == a_name], grp[grp[other] == b_name]
-                ra, rb = V.paired_samples(_pooled(ga), _pooled(gb))
-                if not len(ra):
-                    continue
-                c_ref = V.compare(ra, rb)
-                na = {}
-                nb = {}
-                for k in ga.key:
-                    na.update(new_pv.get(k, {}))
-                for k in gb.key:
-                    nb.update(new_pv.get(k, {}))
-                xa, xb = V.paired_samples(na, nb)
-                if not len(xa):
-                    out.append(
-                        VerdictCheck(ctx, same, value, a_name, b_name, c_ref, None, NOT_RERUN)
-                    )
-                    continue
-                c_new = V.compare(xa, xb)
-                outcome = _outcome(c_ref.verdict, c_new.verdict)
-                out.append(VerdictCheck(ctx, same, value, a_name, b_name, c_ref, c_new, outcome))
-    return out
 
 
 # --- Datasets and provenance ---
@@ -659,103 +528,3 @@ def summary(c: Check) -> str:
         + partial
     )
     return head
-
-
-# --- Console: nvs-report compare / nvs-report export ---
-
-
-def compare_main(argv: Sequence[str]) -> int:
-    """``nvs-report compare REFERENCE RESULTS [-o FILE] [--full] [--tolerance DB]``: 0 (every
-    verdict rechecked and holds), 1 (a verdict changed), 3 (part of the reference not rerun, the
-    rest holds), 2 (unusable input)."""
-    from nvsbench.bench.config import schema as S
-    from nvsbench.bench.config.entry import ArgParser, fail, refuse
-
-    ap = ArgParser(
-        prog="nvs-report compare",
-        description="Did RESULTS reproduce REFERENCE? Per-cell differences against the "
-        "reference's noise, and whether each of its paired-comparison verdicts holds. "
-        "Exit 0: every verdict rechecked and holds; 1: a verdict changed; "
-        f"{EXIT_PARTIAL}: the rechecked hold but part of the reference was not rerun; "
-        "2: unusable input.",
-    )
-    ap.add_argument("reference", type=Path, help="a .records.json.gz beside a report, or results")
-    ap.add_argument("results", type=Path, help="a results folder (or another reference file)")
-    ap.add_argument(
-        "-o", "--out", type=Path, default=None, help="write the full check (every row) here (.md)"
-    )
-    ap.add_argument(
-        "--full", action="store_true", help="print every cell's and every verdict's row"
-    )
-    ap.add_argument(
-        "--tolerance",
-        default=None,
-        help=f"PSNR dB[,SSIM] noise of one-seed cells (default {TOLERANCE_PSNR_DB:g},"
-        f"{TOLERANCE_SSIM:g})",
-    )
-    a = ap.parse_args(list(argv))
-    try:
-        tol = None
-        if a.tolerance is not None:
-            try:
-                parts = [float(x) for x in a.tolerance.split(",")]
-            except ValueError:
-                parts = []
-            if not (1 <= len(parts) <= 2 and all(p >= 0 for p in parts)):
-                raise S.ConfigError("--tolerance", a.tolerance, "give DB or DB,SSIM, e.g. 0.5,0.01")
-            tol = (parts[0], parts[1] if len(parts) == 2 else TOLERANCE_SSIM)
-        if a.out is not None:
-            S.writable_file("--out", a.out)
-    except S.ConfigError as e:
-        return refuse("nvs-report compare", e)
-    try:
-        ref, new = load_side(a.reference), load_side(a.results)
-        c = check(ref, new, tol)
-    except Unusable as e:
-        fail("nvs-report compare", f"error: {e}")
-    print("\n".join(c.full if a.full else c.lines))
-    if a.out is not None:
-        a.out.write_text("\n".join(c.full))
-    out = sys.stderr if c.exit_status else sys.stdout
-    print(summary(c), file=out, flush=True)
-    return c.exit_status
-
-
-def export_main(argv: Sequence[str]) -> int:
-    """``nvs-report export RESULTS OUT``: the reference records of a results folder."""
-    from nvsbench.bench.config import schema as S
-    from nvsbench.bench.config.entry import ArgParser, fail, refuse
-
-    ap = ArgParser(
-        prog="nvs-report export",
-        description="Write the compact reference records of RESULTS (reports/NAME.records.json.gz)",
-    )
-    ap.add_argument("results", type=Path, help="folder with result records (searched recursively)")
-    ap.add_argument("out", type=Path, help="e.g. reports/quick.records.json.gz (.json: no gzip)")
-    ap.add_argument("--overwrite", action="store_true", help="write over an OUT that git tracks")
-    a = ap.parse_args(list(argv))
-    try:
-        if not a.results.is_dir():
-            raise S.ConfigError("RESULTS", a.results, "not a folder of results")
-        if not (a.out.name.endswith(".json.gz") or a.out.suffix == ".json"):
-            raise S.ConfigError("OUT", a.out, "name it NAME.records.json.gz (or .json)")
-        S.writable_file("OUT", a.out)
-        from nvsbench.bench.report.overwrite import check_overwrite
-
-        check_overwrite("OUT", [a.out], a.overwrite)
-    except S.ConfigError as e:
-        return refuse("nvs-report export", e)
-    records, problems = find_records(a.results)
-    if not records:
-        fail("nvs-report export", f"error: {a.results}: no valid result record in it")
-    name = a.out.name.removesuffix(".json").removesuffix(".json.gz").removesuffix(".records")
-    write_reference(records, a.out, report=f"{name}.md")
-    size = a.out.stat().st_size
-    print(
-        f"[nvs-report export] {len(records)} records ({len(problems)} invalid skipped) -> "
-        f"{a.out} ({size / 1024:.0f} KiB)"
-    )
-    return 0
-
-
-SUBCOMMANDS = {"compare": compare_main, "export": export_main}

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from nvsbench.bench.records.reproduce import SUBCOMMANDS
+from nvsbench.bench.records.console import SUBCOMMANDS
 from nvsbench.bench.records.results import STATUS_OK, find_records
 from nvsbench.bench.report.cost import cost_section
 from nvsbench.bench.report.figures import (

@@ -241,12 +241,8 @@ def test_the_image_comparison_switches_cells_and_views(html_report, tmp_path):
         assert b.evaluate(f"{q}.querySelector('.cmp-img-gt').getAttribute('src')").endswith(
             "gt_2.png"
         )
-        # the new image loaded (waited for, up to 10 s, not a fixed pause: a busy machine)
-        b.evaluate(
-            f"new Promise(r => {{ const i = {q}.querySelector('.cmp-img-b');"
-            " if (i.complete && i.naturalWidth) r(); else i.addEventListener('load', r);"
-            " setTimeout(r, 10000); })"
-        )
+        # the new image loaded (polled for, up to 20 s, not a fixed pause: a busy machine)
+        b.wait_for(f"{q}.querySelector('.cmp-img-b').naturalWidth > 0", timeout=20)
         assert b.evaluate(f"{q}.querySelector('.cmp-img-b').naturalWidth") == 24
         # the slider wipes: A's clip follows it
         b.evaluate(

@@ -148,6 +148,18 @@ class Browser:
             raise RuntimeError(f"{expression!r}: {r['exceptionDetails'].get('text')}")
         return r["result"].get("value")
 
+    def wait_for(self, expression: str, timeout: float | None = None):
+        """Poll a JavaScript expression until it is truthy and return its value.
+
+        ``evaluate`` does not await promises, so a test that waits for an image or a redraw
+        polls here instead of pausing for a fixed time (a busy machine is slow)."""
+        t_end = time.monotonic() + (self.timeout if timeout is None else timeout)
+        while True:
+            value = self.evaluate(expression)
+            if value or time.monotonic() > t_end:
+                return value
+            time.sleep(0.05)
+
     def centre(self, selector: str) -> tuple[float, float]:
         """Viewport coordinates of an element's centre (scrolled into view first)."""
         box = self.evaluate(

@@ -102,7 +102,7 @@ def test_nvs_report_help_lists_its_subcommands(capsys):
     # the sentence comes before the usage line, the subcommands between them
     assert text.index("Example") < text.index("Commands") < text.index("usage: nvs-report")
     for name in SUBCOMMANDS:
-        assert re.search(rf"^  nvs-report {name} [A-Z]", text, flags=re.M), name
+        assert re.search(rf"^  nvs-report {name} [A-Z[]", text, flags=re.M), name
         sub = argparse_help(capsys, main, name)
         assert_helpful(sub, f"nvs-report {name}")
         assert f"usage: nvs-report {name}" in sub

@@ -132,3 +132,23 @@ def register_resolvers() -> None:
     """Register ``${every:GROUP}`` (idempotent)."""
     if not OmegaConf.has_resolver(RESOLVER):
         OmegaConf.register_new_resolver(RESOLVER, sweep)
+
+
+def expected_digest(scene: str, config_hash: str | None) -> str | None:
+    """The dataset digest ``configs/scene/SCENE.yaml`` names for a dataset config hash (the
+    record's ``dataset.checksum``), or None where the scene has no such config or names none."""
+    p = CONFIG_DIR / "scene" / f"{scene}.yaml"
+    if not p.is_file() or not config_hash:
+        return None
+    want = (OmegaConf.load(p).get("expected_digest") or {}).get(str(config_hash))
+    return str(want).lower() if want else None
+
+
+def experiment_report(name: str | None) -> dict:
+    """The report node (``hydra.callbacks.report``) of ``configs/experiment/NAME.yaml``, its
+    interpolations unresolved; empty where there is no such experiment or it writes no report."""
+    p = CONFIG_DIR / "experiment" / f"{name}.yaml"
+    if not name or not p.is_file():
+        return {}
+    node = OmegaConf.select(OmegaConf.load(p), "hydra.callbacks.report")
+    return dict(OmegaConf.to_container(node, resolve=False)) if node is not None else {}

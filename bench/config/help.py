@@ -47,7 +47,20 @@ FRONT: dict[str, Front] = {
             "RESULTS_DIR": "the report: tables, figures, paired verdicts",
             "export RESULTS OUT": "the compact reference records of a results folder",
             "compare REFERENCE RESULTS": "did RESULTS reproduce REFERENCE?",
+            "reproduce NAME [OVERRIDES]": "rerun reports/NAME.md's command and compare it",
+            "index [--check]": "reports/index.md and .html: every experiment, its verdicts, cost",
         },
+    ),
+    "nvs-report reproduce": Front(
+        "nvs-report reproduce reruns a committed report's command and checks it against its records.",
+        (
+            "nvs-report reproduce quick   # the whole main job, then compare",
+            "nvs-report reproduce quick field=dvgo integrator=quadrature   # a sample",
+        ),
+    ),
+    "nvs-report index": Front(
+        "nvs-report index writes reports/index.md and .html from the configs and reference records.",
+        ("nvs-report index", "nvs-report index --reports reports --check  # exit 1 if stale"),
     ),
     "nvs-report export": Front(
         "nvs-report export writes the compact reference records of a results folder.",

@@ -8,6 +8,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from nvsbench.bench.records.command import read_commands
 from nvsbench.bench.records.reference import Unusable, load_side, write_reference
 from nvsbench.bench.records.reproduce import (
     EXIT_PARTIAL,
@@ -104,7 +105,7 @@ def export_main(argv: Sequence[str]) -> int:
     if not records:
         fail("nvs-report export", f"error: {a.results}: no valid result record in it")
     name = a.out.name.removesuffix(".json").removesuffix(".json.gz").removesuffix(".records")
-    write_reference(records, a.out, report=f"{name}.md")
+    write_reference(records, a.out, report=f"{name}.md", commands=read_commands(a.results))
     size = a.out.stat().st_size
     print(
         f"[nvs-report export] {len(records)} records ({len(problems)} invalid skipped) -> "
@@ -113,4 +114,23 @@ def export_main(argv: Sequence[str]) -> int:
     return 0
 
 
-SUBCOMMANDS = {"compare": compare_main, "export": export_main}
+def reproduce_main(argv: Sequence[str]) -> int:
+    """``nvs-report reproduce NAME [OVERRIDES]``: :mod:`nvsbench.bench.records.rerun`."""
+    from nvsbench.bench.records.rerun import reproduce_main as run
+
+    return run(argv)
+
+
+def index_main(argv: Sequence[str]) -> int:
+    """``nvs-report index``: :mod:`nvsbench.bench.report.index`."""
+    from nvsbench.bench.report.index import index_main as run
+
+    return run(argv)
+
+
+SUBCOMMANDS = {
+    "compare": compare_main,
+    "export": export_main,
+    "reproduce": reproduce_main,
+    "index": index_main,
+}

@@ -59,14 +59,20 @@ def dataset_files(records: list[dict]) -> dict[str, dict]:
     return out
 
 
-def reference_doc(records: list[dict], report: str | None = None) -> dict:
-    """The reference document of ``records``: compact records in (scene, cell) order and each
-    dataset's per-file digests once, keyed by its files digest."""
+def reference_doc(
+    records: list[dict], report: str | None = None, commands: list[dict] | None = None
+) -> dict:
+    """The reference document of ``records``: compact records in (scene, cell) order, each
+    dataset's per-file digests once, keyed by its files digest, and (when known) the commands
+    that made them (:mod:`nvsbench.bench.records.command`)."""
     datasets = dataset_files(records)
     recs = sorted(
         (compact(r) for r in records), key=lambda r: (str(r.get("scene")), str(r["cell"]))
     )
-    return {"format": REFERENCE_FORMAT, "report": report, "records": recs, "datasets": datasets}
+    doc = {"format": REFERENCE_FORMAT, "report": report, "records": recs, "datasets": datasets}
+    if commands:
+        doc["commands"] = list(commands)
+    return doc
 
 
 def reference_bytes(doc: dict, compress: bool = True) -> bytes:
@@ -74,11 +80,13 @@ def reference_bytes(doc: dict, compress: bool = True) -> bytes:
     return gzip.compress(blob, compresslevel=9, mtime=0) if compress else blob
 
 
-def write_reference(records: list[dict], out: Path, report: str | None = None) -> Path:
+def write_reference(
+    records: list[dict], out: Path, report: str | None = None, commands: list[dict] | None = None
+) -> Path:
     """Write the reference records of ``records`` to ``out`` (gzip unless it ends in .json),
     atomically; return ``out``."""
     out = Path(out)
-    data = reference_bytes(reference_doc(records, report), compress=out.suffix != ".json")
+    data = reference_bytes(reference_doc(records, report, commands), compress=out.suffix != ".json")
     out.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp")
     try:
@@ -101,6 +109,7 @@ class Side:
     records: list[dict]
     datasets: dict[str, dict] = field(default_factory=dict)
     problems: list[str] = field(default_factory=list)
+    commands: list[dict] = field(default_factory=list)  # what made the records, when known
 
 
 def load_side(path: Path) -> Side:
@@ -109,7 +118,9 @@ def load_side(path: Path) -> Side:
     path = Path(path)
     if path.is_dir():
         records, problems = find_records(path)
-        side = Side(str(path), records, dataset_files(records), problems)
+        from nvsbench.bench.records.command import read_commands
+
+        side = Side(str(path), records, dataset_files(records), problems, read_commands(path))
     elif path.is_file():
         side = _read_reference(path)
     else:
@@ -141,4 +152,5 @@ def _read_reference(path: Path) -> Side:
             problems.append(str(e))
             continue
         records.append(rec)
-    return Side(str(path), records, dict(doc.get("datasets") or {}), problems)
+    commands = [c for c in doc.get("commands") or [] if isinstance(c, dict) and c.get("command")]
+    return Side(str(path), records, dict(doc.get("datasets") or {}), problems, commands)

@@ -143,6 +143,21 @@ class SweepSummary:
             pairs_file.write_text(skipped_pairs_text(outcomes))
         out = sys.stderr if STATE.failed else sys.stdout
         print("\n".join(summary_lines(outcomes, missing, pairs_file)), file=out, flush=True)
+        keep_command(config)
+
+
+def keep_command(config) -> None:
+    """Add the multirun's command to its results folder (the report callback does so too; the
+    first one writes it): what ``nvs-report reproduce`` reruns."""
+    from nvsbench.bench.records.command import record_command, sweep_entry
+
+    results_dir = config.get("results_dir")
+    if not results_dir or not Path(str(results_dir)).is_dir():
+        return
+    try:
+        record_command(Path(str(results_dir)), sweep_entry(config))
+    except Exception as e:  # noqa: BLE001 - a summary never fails a sweep that ran
+        print(f"[nvs-bench] the sweep's command was not recorded: {e}", file=sys.stderr)
 
     # Hydra calls these too; nothing to do.
     def on_run_start(self, config, **kwargs): ...

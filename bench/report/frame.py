@@ -15,7 +15,13 @@ from nvsbench.bench.records.results import STATUS_OK, find_records
 
 
 def load_frame(results_dir: Path) -> tuple[pd.DataFrame, list[dict], list[str]]:
+    """The frame of every record under ``results_dir``, the records, and the invalid ones."""
     records, problems = find_records(results_dir)
+    return records_frame(records), records, problems
+
+
+def records_frame(records: list[dict]) -> pd.DataFrame:
+    """A row per record (a results folder's, or a reference file's compact records)."""
     rows = []
     for r in records:
         ok = r["status"] == STATUS_OK
@@ -49,10 +55,10 @@ def load_frame(results_dir: Path) -> tuple[pd.DataFrame, list[dict], list[str]]:
                     for i, v in enumerate(m.get("per_view") or [])
                     if ok and "psnr" in v
                 },
-                "dir": r["_dir"],
+                "dir": r.get("_dir"),
             }
         )
-    return pd.DataFrame(rows), records, problems
+    return pd.DataFrame(rows)
 
 
 def budget_swept(df: pd.DataFrame) -> bool:

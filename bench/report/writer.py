@@ -18,8 +18,10 @@ from pathlib import Path
 
 import pandas as pd
 
+from nvsbench.bench.records.command import read_commands
 from nvsbench.bench.records.console import SUBCOMMANDS
 from nvsbench.bench.records.results import STATUS_OK, find_records
+from nvsbench.bench.records.sweep import keep_command
 from nvsbench.bench.report.cost import cost_section
 from nvsbench.bench.report.figures import (
     ERROR_MAP_MAX,
@@ -112,15 +114,66 @@ def provenance(records: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def _header_lines(df: pd.DataFrame, records: list[dict], name: str) -> list[str]:
-    """Title, cell counts and provenance (or that no record was found)."""
+def reproduce_lines(name: str, commands: list[dict], records: list[dict]) -> list[str]:
+    """The command(s) that made the records, their thread count, the one that reruns and
+    checks them, and the datasets they rest on (:mod:`nvsbench.bench.records.command`)."""
+    if not commands:
+        return []
+    threads = sorted({str((r.get("machine") or {}).get("torch_threads", "?")) for r in records})
+    parts = " ".join(f"`{c['command']}`" for c in commands)
+    lines = [
+        ("Command" if len(commands) == 1 else f"Commands (its {len(commands)} parts)")
+        + f": {parts} ({', '.join(threads)} torch thread(s)"
+        + (", pinned by the experiment's config" if all(c.get("threads") for c in commands) else "")
+        + f"). Rerun into a fresh folder and checked against `{name}.records.json.gz`: "
+        f"`nvs-report reproduce {name}` (a sample: add overrides, e.g. `field=dvgo`)."
+    ]
+    return [*lines, ""]
+
+
+def dataset_lines(records: list[dict]) -> list[str]:
+    """Each scene's dataset digest and whether it is the generation its scene config names."""
+    from nvsbench.bench.config.catalog import expected_digest
+
+    items = []
+    seen = {
+        (str(r.get("scene")), ds.get("files_sha256") or "?", ds.get("checksum"))
+        for r in records
+        if isinstance(ds := r.get("dataset") or {}, dict)
+    }
+    for scene, digest, key in sorted(seen, key=str):
+        want = expected_digest(scene, key)
+        note = (
+            "the generation configs/scene names"
+            if want and digest.startswith(want)
+            else f"not the {want[:12]} configs/scene names"
+            if want
+            else "configs/scene names no digest for it"
+        )
+        items.append(f"`{scene}` {digest[:12]} ({note})")
+    return [f"Dataset generation: {'; '.join(items)}.", ""] if items else []
+
+
+def _header_lines(
+    df: pd.DataFrame,
+    records: list[dict],
+    name: str,
+    commands: list[dict] | None = None,
+    question: str | None = None,
+) -> list[str]:
+    """Title, the question, cell counts, the command and datasets, the takeaways and the
+    provenance (or that no record was found)."""
     lines = [f"# Benchmark report: {name}", ""]
+    if question:
+        lines += [f"**Question.** {question}", ""]
     if df.empty:
         return lines + ["No result records found.", ""]
     n_ok = int((df.status == STATUS_OK).sum())
     return lines + [
         f"{len(df)} cells ({n_ok} ok, {len(df) - n_ok} failed) from result records.",
         "",
+        *reproduce_lines(name, commands or [], records),
+        *dataset_lines(records),
         *_takeaway_lines(df),
         "## Provenance",
         "",
@@ -319,6 +372,7 @@ def write_report(
     extra_sections: list[Path] | None = None,
     at_times: list[float] | None = None,
     html: bool = False,
+    question: str | None = None,
 ) -> tuple[Path, pd.DataFrame, list[str]]:
     """Write the report of ``results_dir``'s records to ``out`` (figures in ``<stem>_files/``);
     return ``(out, the records' frame, the invalid records)``. The markdown is a sequence of
@@ -329,7 +383,15 @@ def write_report(
     out.parent.mkdir(parents=True, exist_ok=True)
     fig_dir = out.parent / f"{out.stem}_files"
     fig_dir.mkdir(exist_ok=True)
-    lines = _header_lines(df, records, title or out.stem)
+    commands = read_commands(results_dir)
+    if question is None:  # the experiment's own, where the records came from one
+        from nvsbench.bench.config.catalog import experiment_report
+
+        question = next(
+            (q for c in commands if (q := experiment_report(c.get("experiment")).get("question"))),
+            None,
+        )
+    lines = _header_lines(df, records, title or out.stem, commands, question)
     heats: dict = {}
     if not df.empty:
         lines += _scene_lines(df, at_times, fig_dir, out.parent, heats)
@@ -369,13 +431,16 @@ class ReportCallback:
         at_times=None,
         html: bool = False,
         overwrite: bool = False,
+        question: str | None = None,
     ):
         self.name, self.out_dir, self.html = name, out_dir, bool(html)
+        self.question = question
         self.overwrite = bool(overwrite)
         self.extra_sections = list(extra_sections or [])
         self.at_times = [float(t) for t in at_times] if at_times else None
 
     def on_multirun_end(self, config, **kwargs) -> None:
+        keep_command(config)  # before the report, whose header names it
         out = Path(self.out_dir) / f"{self.name}.md"
         kept = None if self.overwrite else next(iter(tracked_paths(report_paths(out))), None)
         if kept is not None:
@@ -387,6 +452,7 @@ class ReportCallback:
             extra_sections=[Path(p) for p in self.extra_sections],
             at_times=self.at_times,
             html=self.html,
+            question=self.question,
         )
         n_failed = int((df.status != STATUS_OK).sum()) if not df.empty else 0
         print(f"[nvs-report] {len(df)} cells, {n_failed} failed -> report: {path}")

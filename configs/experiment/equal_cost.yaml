@@ -23,5 +23,6 @@ hydra:
     report:
       _target_: nvsbench.bench.report.writer.ReportCallback
       name: equal_cost
+      question: "At equal colour evaluations per ray (n_color 4–64) and equal steps, which integrator gives the best PSNR on NeRF and ours_grid?"
       out_dir: reports
       overwrite: false   # a committed report is replaced only with hydra.callbacks.report.overwrite=true

@@ -22,5 +22,6 @@ hydra:
     report:
       _target_: nvsbench.bench.report.writer.ReportCallback
       name: equal_time
+      question: "At equal training time, which integrator and n_color give the best PSNR on NeRF and ours_grid?"
       out_dir: reports
       overwrite: false   # a committed report is replaced only with hydra.callbacks.report.overwrite=true

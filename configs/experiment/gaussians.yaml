@@ -26,6 +26,7 @@ hydra:
     report:
       _target_: nvsbench.bench.report.writer.ReportCallback
       name: gaussians
+      question: "3D Gaussians trained by the rasteriser or as a density field (quadrature, opacity inversion): which trains best, and how does each model render through the others?"
       at_times: [30, 60, 120, 300]   # 'PSNR at T s' tables from the anytime curves
       out_dir: reports
       overwrite: false   # a committed report is replaced only with hydra.callbacks.report.overwrite=true

@@ -22,6 +22,7 @@ hydra:
     report:
       _target_: nvsbench.bench.report.writer.ReportCallback
       name: quick
+      question: "Which field × integrator gives the best test PSNR on lego_truck at the quick budget, and at what cost? Every compatible pair, one seed."
       at_times: [5, 10, 20]   # 'PSNR at T s' tables from the anytime curves
       out_dir: reports
       overwrite: true    # the main job regenerates the committed reports/quick.md by design

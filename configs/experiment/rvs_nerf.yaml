@@ -8,6 +8,9 @@ defaults:
 
 results_dir: results/rvs_nerf
 
+# The committed report's thread count (cells move with it: docs/design.md §12), so the
+# command in its header repeats its numbers on any machine.
+threads: 1
 hydra:
   sweeper:
     params:
@@ -18,6 +21,7 @@ hydra:
     report:
       _target_: nvsbench.bench.report.writer.ReportCallback
       name: rvs_nerf
+      question: "On NeRF at the standard budget, do the opacity-inversion estimators (16 colour evaluations a ray) match 64-sample quadrature, over three seeds?"
       at_times: [10, 30, 60]   # 'PSNR at T s' tables from the anytime curves
       out_dir: reports
       overwrite: false   # a committed report is replaced only with hydra.callbacks.report.overwrite=true

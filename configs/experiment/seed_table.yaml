@@ -14,6 +14,9 @@ defaults:
 # Each sweep keeps its own records (its report reads exactly these).
 results_dir: results/seed_table
 
+# The committed report's thread count (cells move with it: docs/design.md §12), so the
+# command in its header repeats its numbers on any machine.
+threads: 1
 hydra:
   sweeper:
     params:
@@ -24,6 +27,7 @@ hydra:
     report:
       _target_: nvsbench.bench.report.writer.ReportCallback
       name: seed_table
+      question: "Does the linear-layer + square-activation study's ordering of NeRF variants hold with quadrature and with opacity inversion (ours_trapezoid) on both scenes?"
       at_times: [10, 30, 60]   # 'PSNR at T s' tables from the anytime curves
       out_dir: reports
       overwrite: false   # a committed report is replaced only with hydra.callbacks.report.overwrite=true

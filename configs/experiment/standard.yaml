@@ -11,6 +11,9 @@ restrict_pairs: true
 # Each sweep keeps its own records (its report reads exactly these).
 results_dir: results/standard
 
+# The committed report's thread count (cells move with it: docs/design.md §12), so the
+# command in its header repeats its numbers on any machine.
+threads: 1
 hydra:
   sweeper:
     params:
@@ -22,6 +25,7 @@ hydra:
     report:
       _target_: nvsbench.bench.report.writer.ReportCallback
       name: standard
+      question: "What quality does each field reach at the standard budget with NeRF quadrature (the Gaussians with their rasteriser), on both scenes, over three seeds?"
       at_times: [10, 30, 60]   # 'PSNR at T s' tables from the anytime curves
       out_dir: reports
       overwrite: false   # a committed report is replaced only with hydra.callbacks.report.overwrite=true

@@ -52,14 +52,16 @@ FRONT: dict[str, Front] = {
         },
     ),
     "nvs-report reproduce": Front(
-        "nvs-report reproduce reruns a committed report's command and checks it against its records.",
+        "nvs-report reproduce reruns a committed report's command and checks it against "
+        "its records.",
         (
             "nvs-report reproduce quick   # the whole main job, then compare",
             "nvs-report reproduce quick field=dvgo integrator=quadrature   # a sample",
         ),
     ),
     "nvs-report index": Front(
-        "nvs-report index writes reports/index.md and .html from the configs and reference records.",
+        "nvs-report index writes reports/index.md and .html from the configs and reference "
+        "records.",
         ("nvs-report index", "nvs-report index --reports reports --check  # exit 1 if stale"),
     ),
     "nvs-report export": Front(

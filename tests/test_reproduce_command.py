@@ -108,9 +108,7 @@ def test_the_report_header_names_the_command_threads_and_dataset(tmp_path):
 def test_a_sample_is_not_partial_but_fails_on_a_cell_outside_noise(tmp_path):
     ref = load_side(results(tmp_path / "ref"))
     near = load_side(results(tmp_path / "near", skip=list(BASE)[1:]))
-    far = load_side(
-        results(tmp_path / "far", skip=list(BASE)[1:], shift={list(BASE)[0]: 3.0})
-    )
+    far = load_side(results(tmp_path / "far", skip=list(BASE)[1:], shift={list(BASE)[0]: 3.0}))
     c = check(ref, near)
     assert c.exit_status == EXIT_PARTIAL
     assert rerun.sample_status(c, sample=True) == 0
@@ -159,9 +157,7 @@ def test_a_sweep_records_its_command_and_reproduce_reruns_it_exactly(tmp_path, l
         "threads=1",
     ]
     run = [sys.executable, "-m", "nvsbench.bench.cell.run", "-m", *args]
-    p = subprocess.run(
-        [*run, f"results_dir={first}"], capture_output=True, text=True, timeout=600
-    )
+    p = subprocess.run([*run, f"results_dir={first}"], capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stderr[-2000:]
     (kept,) = C.read_commands(first)
     assert kept["overrides"] == args and kept["threads"] == 1

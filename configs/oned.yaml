@@ -1,5 +1,6 @@
 # nvs-oned: the 1D integrator study (DESIGN §1, §5).
-#   nvs-oned out=reports                 # reports/oned.csv, reports/oned.md, reports/oned_*.png
+#   nvs-oned                             # results/oned/oned.md, oned.csv, oned_*.png
+#   nvs-oned out=reports overwrite=true  # regenerate the committed reports/oned.md
 #   nvs-oned out=DIR n_values=[8,32] seeds=5
 # Hydra writes nothing into the working directory (no run dir, no .hydra, no log file).
 defaults:
@@ -8,7 +9,8 @@ defaults:
   - override hydra/help: oned
   - _self_
 
-out: reports
+out: results/oned
+overwrite: false   # true: write over files in out that git tracks (the committed reports/oned.*)
 scenes: [fog, wall, glass]            # configs/volume1d/<name>.yaml
 n_values: [4, 8, 15, 16, 31, 32, 64, 128]   # colour-evaluation budget N per ray
 seeds: 20                             # stochastic estimators (train=True jitter): seeds 0..seeds-1

@@ -6,6 +6,7 @@ import shutil
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 import torch
 
@@ -327,13 +328,20 @@ def test_the_report_geometry_section_renders_from_synthetic_records(tmp_path):
         (line,) = [ln for ln in section.splitlines() if ln.startswith(f"| {field} ") and "**" in ln]
         ours, quad = line.split("|")[2:4]  # columns in sorted order: ours_trapezoid, quadrature
         assert ours.strip().startswith("**") and quad.strip().endswith("(+0.0300)")
-    # verdicts on depth error: on nerf, ours_trapezoid (A) is lower than quadrature (B): better
-    row = [
-        ln
-        for ln in section.splitlines()
-        if ln.startswith("| nerf") and "depth error" in ln and "ours_trapezoid" in ln
+    # verdicts on depth error: on nerf, ours_trapezoid (A) is lower than quadrature (B): better,
+    # the opposite of its PSNR verdict (†); its floaters higher: worse, as its PSNR
+    nerf = section[section.index("field `nerf`:") :]
+    (row,) = [ln for ln in nerf.splitlines() if ln.startswith("| ours_trapezoid")][:1]
+    assert "-0.0300 ▲† / +0.0200 ▼ " in row, row
+    # every pair's Δ, CI and verdicts, in the CSV the section links
+    pairs = pd.read_csv(out.parent / "toy_files" / "toy_geometry_pairs.csv")
+    assert "(toy_files/toy_geometry_pairs.csv)" in section
+    sel = pairs[
+        (pairs.field == "nerf") & (pairs.figure == "depth error") & (pairs.A == "ours_trapezoid")
     ]
-    assert len(row) == 1 and "| better" in row[0] and "| worse" in row[0] and "yes" in row[0]
+    assert len(sel) == 1
+    r = sel.iloc[0]
+    assert (r["A is"], r["A's PSNR is"], r["opposite"]) == ("better", "worse", "yes")
     assert "Opposite colour and geometry verdicts: 2 of" in section
     files = out.parent / "toy_files"
     assert (files / "toy_depth_heatmap.png").stat().st_size > 0

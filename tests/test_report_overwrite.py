@@ -135,3 +135,35 @@ def test_nvs_perf_refuses_a_tracked_perf_table_without_overwrite(tmp_path, capsy
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "--overwrite" in err
     assert (repo / "reports" / "perf.md").read_text() == "committed\n"
+
+
+@needs_git
+def test_the_1d_study_refuses_a_tracked_report_before_it_runs(tmp_path):
+    import sys
+
+    repo = _repo(tmp_path / "repo", "reports/oned.md")
+    for args, flag in (
+        (["-m", "nvsbench.bench.oned.cli", "out=reports"], "add overwrite=true"),
+        (
+            ["-m", "nvsbench.bench.cell.run", "experiment=oned", "oned_out=reports"],
+            "add oned_overwrite=true",
+        ),
+    ):
+        p = subprocess.run(
+            [sys.executable, *args], cwd=repo, capture_output=True, text=True, timeout=300
+        )
+        err = p.stderr.strip()
+        assert p.returncode == 2 and len(err.splitlines()) == 1, (p.stdout[-300:], err)
+        assert "tracked by git" in err and flag in err, err
+        assert (repo / "reports" / "oned.md").read_text() == "committed\n"
+
+
+def test_a_sweep_without_records_writes_no_report(tmp_path, capsys):
+    from omegaconf import OmegaConf
+
+    (tmp_path / "results").mkdir()
+    cb = report.ReportCallback(name="empty", out_dir=str(tmp_path / "reports"))
+    cb.on_multirun_end(OmegaConf.create({"results_dir": str(tmp_path / "results")}))
+    err = capsys.readouterr().err
+    assert "no result records" in err and "no report written" in err
+    assert not (tmp_path / "reports").exists() and not list(tmp_path.rglob("*.md"))

@@ -364,3 +364,17 @@ def test_the_summary_is_one_screen_on_a_large_reference(tmp_path):
     assert f"- and {30 - reproduce.MAX_NAMED} more cells (--full)" in out
     assert "more verdicts (--full)" in out
     assert len(run_compare(str(ref), str(new), "--full")[1].splitlines()) > 120
+
+
+def test_a_cell_outside_on_ssim_alone_says_ssim(tmp_path):
+    from nvsbench.bench.records.reference import load_side
+    from nvsbench.bench.records.results import write_json_atomic
+
+    ref, new = results(tmp_path / "ref"), results(tmp_path / "new")
+    rec = next(r for r in find_records(new)[0] if r["field"] == "nerf")
+    path = Path(rec.pop("_dir")) / "result.json"
+    rec["metrics"]["ssim"] = 0.95  # the reference's 0.9 + 0.05, beyond the 0.01 tolerance
+    write_json_atomic(path, rec)
+    c = reproduce.check(load_side(ref), load_side(new))
+    (line,) = [ln for ln in c.lines if ln.startswith("- toy nerf ×")]
+    assert "ΔSSIM +0.0500 (noise ±0.0100)" in line and "ΔPSNR" not in line, line

@@ -159,6 +159,7 @@ def test_a_sweep_records_its_command_and_reproduce_reruns_it_exactly(tmp_path, l
     run = [sys.executable, "-m", "nvsbench.bench.cell.run", "-m", *args]
     p = subprocess.run([*run, f"results_dir={first}"], capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stderr[-2000:]
+    assert "Callback" not in p.stderr, p.stderr[-2000:]  # every Hydra hook of ours exists
     (kept,) = C.read_commands(first)
     assert kept["overrides"] == args and kept["threads"] == 1
     assert kept["command"] == "nvs-bench -m " + " ".join(args)

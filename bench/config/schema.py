@@ -15,6 +15,7 @@ The rules' building blocks are in ``rules``, the constructor checks in ``targets
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
@@ -272,6 +273,7 @@ BENCH = {
     "suite_root": text(null=True, required=False, note="the NeRF-synthetic folder"),
     "suite_scene": text(required=False),
     "oned_out": text(required=False, note="the 1D study's output folder"),
+    "oned_overwrite": boolean(required=False, note="true: write over a tracked 1D report"),
 }
 EVAL = {
     "chunk_rays": integer(1),
@@ -333,6 +335,10 @@ def check_bench(cfg: DictConfig, *, here: bool = True) -> None:
     check_keys(v["curve"], CURVE, "curve")
     if v["task"] == "oned":
         writable_dir("oned_out", v.get("oned_out", "reports"))
+        if here:
+            check_oned_overwrite(
+                "oned_out", v.get("oned_out", "reports"), bool(v.get("oned_overwrite"))
+            )
         return
     check_cell_groups(v)
     writable_dir("results_dir", v["results_dir"])
@@ -417,6 +423,7 @@ FLOOR_STUDY = {
 }
 ONED = {
     "out": text(note="the output folder"),
+    "overwrite": boolean(required=False, note="true: write over a report that git tracks"),
     "scenes": Rule(
         "must be a non-empty list of configs/volume1d names", lambda v: is_list(v) and len(v) > 0
     ),
@@ -428,6 +435,19 @@ ONED = {
     "estimators": mapping(),
     "floor_study": mapping(null=True, required=False),
 }
+
+
+def check_oned_overwrite(key: str, out, overwrite: bool) -> None:
+    """The 1D study's files in ``out`` (oned.md, its CSVs and figures) are written over only
+    with ``overwrite`` when git tracks them (bench/report/overwrite.py)."""
+    from nvsbench.bench.report.overwrite import check_overwrite
+
+    folder = Path(str(out))
+    if folder.is_dir():
+        flag = "overwrite=true" if key == "out" else "oned_overwrite=true"
+        check_overwrite(
+            key, sorted(folder.glob("oned*")), overwrite, flag=flag, elsewhere=f"{key}=DIR"
+        )
 
 
 def check_oned(cfg: DictConfig, *, here: bool = True) -> None:
@@ -461,3 +481,5 @@ def check_oned(cfg: DictConfig, *, here: bool = True) -> None:
             for name in names:
                 choice(*estimators, note="the keys of estimators").check(f"floor_study.{key}", name)
     writable_dir("out", v["out"])
+    if here:
+        check_oned_overwrite("out", v["out"], bool(v.get("overwrite")))

@@ -1,7 +1,8 @@
 """``nvs-oned``: the 1D integrator study (:mod:`nvsbench.bench.oned.study`) and its report
 (:mod:`nvsbench.bench.oned.report`).
 
-    nvs-oned out=reports                      # reports/oned.csv, oned.md, oned_*.png
+    nvs-oned                                  # results/oned/oned.md, oned.csv, oned_*.png
+    nvs-oned out=reports overwrite=true       # the committed reports/oned.md
     nvs-oned out=DIR n_values=[8,32] seeds=5
 """
 
@@ -52,3 +53,7 @@ def main() -> None:
 
 
 __all__ = ["run_and_write", "run_from_bench", "main"]
+
+
+if __name__ == "__main__":
+    main()

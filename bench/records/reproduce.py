@@ -475,8 +475,7 @@ def short_lines(
             lines.append(f"- {what}: {k}")
     lines.append("")
     outside = [
-        f"{x.scene} {x.field} × {x.integrator} {x.budget} s{x.seed}: ΔPSNR {x.d_psnr:+.3f} "
-        f"(noise ±{x.noise_psnr:.3f}, {x.noise_from})"
+        f"{x.scene} {x.field} × {x.integrator} {x.budget} s{x.seed}: {outside_text(x)}"
         for x in c.cells
         if x.status == OUTSIDE
     ]
@@ -493,6 +492,18 @@ def short_lines(
         lines += ["Verdicts that do not hold:", "", *_named(bad, "verdicts"), ""]
     lines += ["Every cell's and every verdict's row: --full (or -o FILE).", ""]
     return lines
+
+
+def outside_text(x: CellDiff) -> str:
+    """What put a cell outside the noise: ΔPSNR, ΔSSIM or both, each with its noise."""
+    parts = []
+    if abs(x.d_psnr) > x.noise_psnr:
+        parts.append(f"ΔPSNR {x.d_psnr:+.3f} (noise ±{x.noise_psnr:.3f})")
+    if abs(x.d_ssim) > x.noise_ssim:
+        parts.append(f"ΔSSIM {x.d_ssim:+.4f} (noise ±{x.noise_ssim:.4f})")
+    if not parts:  # a side's metric missing (NaN)
+        parts.append(f"ΔPSNR {x.d_psnr:+.3f}, ΔSSIM {x.d_ssim:+.4f}")
+    return "; ".join(parts) + f", {x.noise_from}"
 
 
 def summary(c: Check) -> str:

@@ -132,6 +132,49 @@ def paired_geometry(g: pd.DataFrame) -> list[dict]:
     return rows
 
 
+GEOMETRY_MARKS = {V.BETTER: "▲", V.WORSE: "▼", V.NO_DIFFERENCE: "≈"}  # else "·"
+GEOMETRY_LEGEND = (
+    "Each entry: Δ depth error [scene units] / Δ floaters of the row's A − the column's B; "
+    "▲ A lower (better), ▼ A higher (worse): the paired 95% CI excludes 0; ≈ no significant "
+    "difference; · too few views × seeds; † the opposite of the pair's PSNR verdict."
+)
+
+
+def geometry_matrices(rows: list[dict]) -> str:
+    """:func:`paired_geometry`'s rows as one triangular matrix per field (its integrators) and
+    per integrator (its fields), within each n_color when it was swept: each entry the Δ and
+    mark of every figure of :data:`VERDICT_METRICS`."""
+    found: dict = {}
+    for r in rows:
+        same = "field" if "field" in r else "integrator"
+        key = (r.get("n_color"), same, r[same])
+        found.setdefault(key, {}).setdefault((r["A"], r["B"]), {})[r["figure"]] = r
+    parts = []
+    for (n, same, value), pairs in found.items():
+        a_names = sorted({a for a, _ in pairs})
+        b_names = sorted({b for _, b in pairs})
+        table = []
+        for a in a_names:
+            row = {f"A \\ B ({'integrators' if same == 'field' else 'fields'})": a}
+            for b in b_names:
+                figs = pairs.get((a, b))
+                row[b] = (
+                    ""
+                    if figs is None
+                    else " / ".join(
+                        f"{f['Δ (A − B)']} {GEOMETRY_MARKS.get(f['A is'], '·')}"
+                        + ("†" if f["opposite"] else "")
+                        if (f := figs.get(LABELS[k]))
+                        else "–"
+                        for k in VERDICT_METRICS
+                    )
+                )
+            table.append(row)
+        head = f"{same} `{value}`" + (f", n_color={n}" if n is not None else "") + ":"
+        parts += [head, "", pd.DataFrame(table).to_markdown(index=False, disable_numparse=True), ""]
+    return "\n".join(parts).rstrip()
+
+
 def _rel(path: Path, start: Path) -> str:
     return os.path.relpath(path, start).replace(os.sep, "/")
 
@@ -310,12 +353,17 @@ def _scene_lines(scene, g: pd.DataFrame, fig_dir: Path, md_dir: Path) -> list[st
             rows.append(({"n_color": int(n)} if swept else {}) | row)
     if rows:
         opposite = [r for r in rows if r["opposite"]]
+        csv = fig_dir / f"{tag}_geometry_pairs.csv"
+        pd.DataFrame(rows).to_csv(csv, index=False)
         lines += [
-            "Paired comparisons of depth error and floaters (lower is better: A is better "
-            "when the CI of A − B lies below 0), beside the pair's PSNR verdict; opposite: "
-            "one says better where the other says worse.",
+            "Paired comparisons of depth error and floaters (lower is better), beside the "
+            "pair's PSNR verdict. " + GEOMETRY_LEGEND + f" Every pair's Δ, 95% CI and "
+            f"verdicts: [{csv.name}]({_rel(csv, md_dir)}).",
             "",
-            *fold(V.pairs_table(rows), "Every pair's depth-error and floaters verdict"),
+            *fold(
+                geometry_matrices(rows),
+                f"Every pair's depth-error and floaters verdicts, {len(rows)} in all",
+            ),
             f"Opposite colour and geometry verdicts: {len(opposite)} of {len(rows)}"
             + (
                 ": " + "; ".join(f"{r['A']} vs {r['B']} ({r['figure']})" for r in opposite) + "."

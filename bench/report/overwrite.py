@@ -38,9 +38,11 @@ def tracked_paths(paths: Iterable[Path]) -> list[Path]:
     return [Path(p) for p in paths if tracked(Path(p))]
 
 
-def check_overwrite(key: str, paths: Iterable[Path], overwrite: bool, flag="--overwrite") -> None:
-    """:class:`ConfigError` (one line, naming ``flag``) when a path is tracked and ``overwrite``
-    is off."""
+def check_overwrite(
+    key: str, paths: Iterable[Path], overwrite: bool, flag="--overwrite", elsewhere="-o"
+) -> None:
+    """:class:`ConfigError` (one line, naming ``flag`` and ``elsewhere``, the option that
+    writes elsewhere) when a path is tracked and ``overwrite`` is off."""
     if overwrite:
         return
     hit = tracked_paths(paths)
@@ -49,5 +51,5 @@ def check_overwrite(key: str, paths: Iterable[Path], overwrite: bool, flag="--ov
             key,
             hit[0],
             f"tracked by git, would be written over: add {flag} to replace it "
-            "(or write elsewhere with -o)",
+            f"(or write elsewhere with {elsewhere})",
         )

@@ -440,6 +440,13 @@ class ReportCallback:
         self.at_times = [float(t) for t in at_times] if at_times else None
 
     def on_multirun_end(self, config, **kwargs) -> None:
+        records, _ = find_records(Path(config.results_dir))
+        if not records:  # every cell failed before writing a record, or none ran
+            print(
+                f"[nvs-report] no result records in {config.results_dir}: no report written",
+                file=sys.stderr,
+            )
+            return
         keep_command(config)  # before the report, whose header names it
         out = Path(self.out_dir) / f"{self.name}.md"
         kept = None if self.overwrite else next(iter(tracked_paths(report_paths(out))), None)
@@ -497,7 +504,9 @@ def main(argv=None) -> int:
         action="store_true",
         help="write over a report (or its figures or page) that git tracks; refused without it",
     )
-    ap.add_argument("--title", default=None)
+    ap.add_argument(
+        "--title", default=None, help="the report's name in its title (default: OUT's stem)"
+    )
     ap.add_argument(
         "--section",
         action="append",

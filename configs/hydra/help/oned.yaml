@@ -10,7 +10,8 @@ template: |-
   along one ray, by the number of colour samples per ray: out/oned.csv, out/oned.md and figures.
 
   Examples:
-    nvs-oned out=reports                       # reports/oned.csv, oned.md, oned_*.png
+    nvs-oned                                   # results/oned/oned.md, oned.csv, figures
+    nvs-oned out=reports overwrite=true        # the committed reports/oned.*
     nvs-oned out=DIR n_values=[8,32] seeds=5   # a quicker run
 
   Profiles (scenes=[a,b,...], configs/volume1d/):

@@ -144,7 +144,7 @@ def test_a_config_added_with_the_kit_joins_every_sweep_with_no_list_edited(tmp_p
 
 
 def test_nvs_perf_leaves_out_rasterisers_and_what_sweeps_of_every_method_leave_out():
-    assert "whole images" in perf.untimed_pair("gaussians", "splat", every=False)
+    assert perf.untimed_pair("gaussians", "splat", every=False) is None  # a view a step
     assert "sweep_with" in perf.untimed_pair("gaussians", "quadrature", every=True)
     assert perf.untimed_pair("gaussians", "quadrature", every=False) is None  # named: timed
     assert perf.untimed_pair("plenoxels", "ours_unbiased", every=True) is None

@@ -54,3 +54,22 @@ def test_a_cell_that_failed_to_prepare_keeps_its_own_error():
             "error": "RuntimeError: x",
         }
     ]
+
+
+def test_the_rasteriser_is_timed_a_training_view_a_step(lego_brick_32):
+    """gaussians × splat in nvs-perf's table: a step is one whole view (every pixel's ray),
+    its render times drawn from the view's camera."""
+    from nvsbench.bench.cell.data import rays_from_images
+    from nvsbench.bench.perf import cells as perf
+    from nvsbench.bench.perf.cli import untimed_pair
+
+    assert untimed_pair("gaussians", "splat", every=True) is None
+    ds = lego_brick_32
+    tr = ds.split("train")
+    rays = rays_from_images(tr.images, tr.poses, tr.focal, ds.aabb)
+    cell = perf.prepare_cell("gaussians", "splat", ds, rays, device="cpu")
+    assert cell["batch_rays"] == tr.height * tr.width
+    (row,) = perf.measure_cells([cell], ds, steps=1, repeats=2, device="cpu", peak_gflops=1.0)
+    assert "error" not in row, row.get("error")
+    assert row["step_ms"] > 0 and row["render_ms_64"] > 0 and row["render_ms_128"] > 0
+    assert row["train_rays_per_s"] == pytest.approx(tr.height * tr.width / (row["step_ms"] / 1e3))

@@ -214,7 +214,7 @@ def test_the_index_is_computed_from_configs_and_records(tmp_path, monkeypatch):
     text = "\n".join(lines)
     # the table: cells, CPU hours from the records, threads, digest, links
     row = next(ln for ln in lines if ln.startswith("| quick |"))
-    assert "| 4 | 0.00 | 2 | toy " in row and "[records](quick.records.json.gz)" in row
+    assert "| 4 | 0.00 | 0.00 | 2 | toy " in row and "[records](quick.records.json.gz)" in row
     # the headline verdict computed from the records: plenoxels x quadrature is best by > 1 dB
     assert "best PSNR **plenoxels × quadrature**" in text and "ahead beyond noise" in text
     assert "`nvs-report reproduce quick`" in text and "`nvs-bench -m experiment=quick`" in text

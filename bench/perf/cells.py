@@ -60,6 +60,23 @@ def train_step_fn(field, integrator, data, batch_rays: int, opt, gen):
     return step
 
 
+def image_step_fn(field, integrator, views, opt, gen, device):
+    """A training step of an integrator that draws whole images (the rasteriser): one training
+    view drawn with ``gen``, rendered, its loss, backward and the optimiser's step, the
+    harness's own :func:`~nvsbench.bench.cell.train.batch_loss` (density control, which runs
+    between steps, is not in it)."""
+    from nvsbench.bench.cell.train import batch_loss
+
+    def step():
+        loss, _, out = batch_loss(field, integrator, views, 0, gen, device)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        return out
+
+    return step
+
+
 def image_ms(field, integrator, pose, focal_64: float, size: int, aabb, device) -> float:
     """ms to render one ``size × size`` view (focal scaled from the 64×64 dataset)."""
     focal = focal_64 * size / 64
@@ -67,9 +84,11 @@ def image_ms(field, integrator, pose, focal_64: float, size: int, aabb, device) 
     o, d = o.reshape(-1, 3).to(device), d.reshape(-1, 3).to(device)
     near, far, _ = ray_aabb(o, d, torch.as_tensor(aabb, dtype=torch.float32, device=device))
     n = o.shape[0]
-    from nvsbench.bench.cell.data import RayBatch
+    from nvsbench.bench.cell.data import CameraSet, RayBatch
     from nvsbench.methods.rays import Rays
 
+    # the view's camera and pixels too: an integrator that draws whole images needs them
+    camera = CameraSet(torch.as_tensor(pose, dtype=torch.float32)[None], float(focal), size, size)
     batch = RayBatch(
         Rays(o, d),
         near,
@@ -77,6 +96,8 @@ def image_ms(field, integrator, pose, focal_64: float, size: int, aabb, device) 
         torch.zeros(n, 3, device=device),
         torch.zeros(n, device=device),
         (1, size, size),
+        camera.to(device),
+        torch.arange(n, device=device),
     )
     field.eval()
     render_batch(field, integrator, batch)  # warm-up
@@ -158,7 +179,15 @@ def prepare_cell(
     )
     gen = torch.Generator().manual_seed(0)
     opt = make_optimizer(field, float(cfg.field.optim.lr))
-    step = train_step_fn(field, integrator, train_rays, batch_rays, opt, gen)
+    if getattr(integrator, "renders_images", False):  # a step is one whole training view
+        from nvsbench.bench.cell.data import rays_from_images
+
+        tr = dataset.split("train")
+        views = rays_from_images(tr.images, tr.poses, tr.focal, dataset.aabb).to(device)
+        batch_rays = int(tr.height * tr.width)  # its rays: every pixel of the view
+        step = image_step_fn(field, integrator, views, opt, gen, device)
+    else:
+        step = train_step_fn(field, integrator, train_rays, batch_rays, opt, gen)
     return {
         "field_name": field_name,
         "integ_name": integ_name,

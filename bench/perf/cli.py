@@ -99,15 +99,13 @@ def state_note(warmup_steps: int, warmup_budget: str | None) -> str:
 
 
 def untimed_pair(field: str, integrator: str, overrides=(), *, every: bool) -> str | None:
-    """Why ``field`` × ``integrator`` is not timed, or None: an image rasteriser (a training step
-    here is a ray batch), a capability the field lacks, or, when a list is every method's, the
-    sweep rule (the field's ``sweep_with``, bench/config/catalog.py)."""
+    """Why ``field`` × ``integrator`` is not timed, or None: a capability the field lacks, or,
+    when a list is every method's, the sweep rule (the field's ``sweep_with``,
+    bench/config/catalog.py). An image rasteriser is timed a training view a step."""
     try:
         cfg = compose_cell(field, integrator, overrides)
     except Exception:  # an unknown name: prepare_cell reports it
         return None
-    if cfg.integrator.n_color is None:
-        return "draws whole images (nvs-perf times ray-batch steps)"
     why = catalog.pair_mismatch(cfg.field, cfg.integrator)
     if why is None and every:
         why = catalog.sweep_exclusion(cfg.field, cfg.integrator)

@@ -37,10 +37,13 @@ def experiments(reports: Path) -> list[tuple[str, dict]]:
     return out
 
 
-def _cost(records: list[dict]) -> tuple[int, float, str]:
+def _cost(records: list[dict]) -> tuple[int, float, float, str]:
+    """Cells, training CPU hours, wall hours of the whole cells (data, training, evaluation)
+    and the torch thread counts."""
     cpu = sum(float((r.get("timing") or {}).get("cpu_s") or 0.0) for r in records)
+    wall = sum(float((r.get("timing") or {}).get("total_s") or 0.0) for r in records)
     threads = sorted({str((r.get("machine") or {}).get("torch_threads", "?")) for r in records})
-    return len(records), cpu / 3600, ", ".join(threads)
+    return len(records), cpu / 3600, wall / 3600, ", ".join(threads)
 
 
 def _datasets(records: list[dict]) -> str:
@@ -76,7 +79,7 @@ def entry(reports: Path, name: str, node: dict) -> dict:
         return e
     df = records_frame(side.records)
     ok = df[df.status == STATUS_OK]
-    e["cells"], e["cpu_h"], e["threads"] = _cost(side.records)
+    e["cells"], e["cpu_h"], e["wall_h"], e["threads"] = _cost(side.records)
     e["failed"] = int((df.status != STATUS_OK).sum())
     e["datasets"] = _datasets(side.records)
     e["commands"] = [c["command"] for c in side.commands]
@@ -95,21 +98,23 @@ def index_lines(reports: Path) -> list[str]:
         "# Reports",
         "",
         "Every experiment this harness publishes: the question it answers, what its records say "
-        "and what it costs to reproduce. Computed from `configs/experiment/` and each report's "
+        "and what it costs to reproduce (as recorded: the machine the records name, beside "
+        "whatever else ran on it). Computed from `configs/experiment/` and each report's "
         "reference records by `nvs-report index`; nothing here is written by hand.",
         "",
-        "| experiment | cells | training CPU h | torch threads | datasets (scene, digest) | "
-        "files |",
-        "|:--|--:|--:|--:|:--|:--|",
+        "| experiment | cells | training CPU h | wall h | torch threads | "
+        "datasets (scene, digest) | files |",
+        "|:--|--:|--:|--:|--:|:--|:--|",
     ]
     for e in entries:
         files = [f"[report]({e['name']}.md)"] if e["report"] else []
         files += [f"[page]({e['name']}.html)"] if e["page"] else []
         files += [f"[records]({e['name']}{REFERENCE_SUFFIX})"] if e["records"] else []
         if e["records"]:
-            row = [str(e["cells"]), f"{e['cpu_h']:.2f}", e["threads"], e["datasets"]]
+            row = [str(e["cells"]), f"{e['cpu_h']:.2f}", f"{e['wall_h']:.2f}", e["threads"]]
+            row.append(e["datasets"])
         else:
-            row = ["–", "–", "–", f"{e['datasets']} (no reference records)"]
+            row = ["–", "–", "–", "–", f"{e['datasets']} (no reference records)"]
         lines.append(f"| {e['name']} | " + " | ".join(row) + f" | {', '.join(files) or '–'} |")
     lines.append("")
     for e in have:
@@ -120,7 +125,9 @@ def index_lines(reports: Path) -> list[str]:
         cmd = " then ".join(f"`{c}`" for c in e.get("commands") or [])
         lines += [
             f"- Cost: {e['cells']} cells ({e['failed']} failed), {e['cpu_h']:.2f} training CPU "
-            f"hours at {e['threads']} torch thread(s)." + (f" Made by {cmd}." if cmd else ""),
+            f"hours at {e['threads']} torch thread(s), {e['wall_h']:.2f} hours of wall time "
+            "for the cells one after another (data, training, evaluation)."
+            + (f" Made by {cmd}." if cmd else ""),
             f"- Reproduce: `nvs-report reproduce {e['name']}`"
             + (" (a sample: add overrides, e.g. `field=dvgo`)." if cmd else "."),
             "",

@@ -241,3 +241,23 @@ def test_the_committed_index_is_what_the_committed_records_give():
     assert "\n".join(I.index_lines(root)) == (root / "index.md").read_text(), (
         "reports/index.md is stale: run nvs-report index"
     )
+
+
+def test_the_header_samples_the_fastest_cell_and_experiment_takes_its_reports_options(tmp_path):
+    ref = results(tmp_path / "ref")
+    records, _ = find_records(ref)
+    fast = next(r for r in records if (r["field"], r["integrator"]) == ("plenoxels", "quadrature"))
+    fast["timing"]["train_s"] = 0.5
+    from nvsbench.bench.records.results import write_json_atomic
+
+    write_json_atomic(Path(fast.pop("_dir")) / "result.json", fast)
+    C.record_command(ref, {"command": "nvs-bench -m x=1", "overrides": ["x=1"]})
+    out = tmp_path / "r.md"
+    rc, _, err = run_main(str(ref), "-o", str(out), "--experiment", "gaussians")
+    assert rc == 0, err
+    text = out.read_text()
+    assert text.startswith("# Benchmark report: gaussians")  # the experiment's report name
+    assert "**Question.** 3D Gaussians trained by the rasteriser" in text
+    assert "`nvs-report reproduce gaussians field=plenoxels integrator=quadrature`" in text
+    rc, _, err = run_main(str(ref), "-o", str(out), "--experiment", "nope")
+    assert rc == 2 and "--experiment=nope" in err and "quick" in err

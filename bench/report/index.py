@@ -21,6 +21,7 @@ from nvsbench.bench.records.reference import REFERENCE_SUFFIX, Unusable, load_si
 from nvsbench.bench.records.results import STATUS_OK
 from nvsbench.bench.report.frame import records_frame
 from nvsbench.bench.report.tables import takeaway
+from nvsbench.bench.report.writer import sample_overrides
 
 INDEX_NAME = "index"
 _DIGEST = re.compile(r"datasets \(scene, sha256 of its files\): (.+)$", re.M)
@@ -83,6 +84,7 @@ def entry(reports: Path, name: str, node: dict) -> dict:
     e["failed"] = int((df.status != STATUS_OK).sum())
     e["datasets"] = _datasets(side.records)
     e["commands"] = [c["command"] for c in side.commands]
+    e["sample"] = sample_overrides(side.records)
     e["verdicts"] = [
         f"`{scene}`: {t}" for scene, g in ok.groupby("scene") if (t := takeaway(g)) is not None
     ]
@@ -129,7 +131,11 @@ def index_lines(reports: Path) -> list[str]:
             "for the cells one after another (data, training, evaluation)."
             + (f" Made by {cmd}." if cmd else ""),
             f"- Reproduce: `nvs-report reproduce {e['name']}`"
-            + (" (a sample: add overrides, e.g. `field=dvgo`)." if cmd else "."),
+            + (
+                f"; a sample, its fastest cell: `nvs-report reproduce {e['name']} {e['sample']}`."
+                if cmd and e["sample"]
+                else "."
+            ),
             "",
         ]
     rest = [e for e in entries if not e["records"]]

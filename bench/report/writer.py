@@ -121,14 +121,44 @@ def reproduce_lines(name: str, commands: list[dict], records: list[dict]) -> lis
         return []
     threads = sorted({str((r.get("machine") or {}).get("torch_threads", "?")) for r in records})
     parts = " ".join(f"`{c['command']}`" for c in commands)
+    sample = sample_overrides(records)
     lines = [
         ("Command" if len(commands) == 1 else f"Commands (its {len(commands)} parts)")
         + f": {parts} ({', '.join(threads)} torch thread(s)"
         + (", pinned by the experiment's config" if all(c.get("threads") for c in commands) else "")
         + f"). Rerun into a fresh folder and checked against `{name}.records.json.gz`: "
-        f"`nvs-report reproduce {name}` (a sample: add overrides, e.g. `field=dvgo`)."
+        f"`nvs-report reproduce {name}`"
+        + (
+            f" (a sample, its fastest cell: `nvs-report reproduce {name} {sample}`)."
+            if sample
+            else "."
+        )
     ]
     return [*lines, ""]
+
+
+def sample_overrides(records: list[dict]) -> str:
+    """The overrides that narrow a rerun to the fastest cell of ``records`` (its field,
+    integrator, seed, and n_color where it was swept); empty without records."""
+    ok = [r for r in records if r.get("status") == STATUS_OK] or records
+    if not ok:
+        return ""
+    r = min(ok, key=lambda r: float((r.get("timing") or {}).get("train_s") or 0.0))
+
+    def n_color(x):
+        return ((x.get("config") or {}).get("integrator") or {}).get("n_color")
+
+    same = [
+        x
+        for x in records
+        if (x.get("field"), x.get("integrator")) == (r.get("field"), r.get("integrator"))
+    ]
+    parts = [f"field={r.get('field')}", f"integrator={r.get('integrator')}"]
+    if len({x.get("seed") for x in same}) > 1:
+        parts.append(f"seed={r.get('seed')}")
+    if len({n_color(x) for x in same}) > 1:  # the colour budget was swept
+        parts.append(f"integrator.n_color={r['config']['integrator']['n_color']}")
+    return " ".join(parts)
 
 
 def dataset_lines(records: list[dict]) -> list[str]:
@@ -536,9 +566,33 @@ def main(argv=None) -> int:
         help="also write <out stem>.html: the same report as one page with sortable tables, "
         "interactive curves and an image comparison (opens from disk, no network)",
     )
+    ap.add_argument(
+        "--experiment",
+        default=None,
+        help="take the title, --at-time, --section and --html of configs/experiment/NAME.yaml's "
+        "report, as its sweep writes it (e.g. to re-render a committed report)",
+    )
     a = ap.parse_args(argv)
     out = a.out or a.results_dir / f"{a.results_dir.resolve().name}.md"
+    question = None
     try:
+        if a.experiment is not None:
+            from nvsbench.bench.config.catalog import experiment_report, group_options
+
+            node = experiment_report(a.experiment)
+            if not node:
+                raise S.ConfigError(
+                    "--experiment",
+                    a.experiment,
+                    "no such experiment with a report; one of "
+                    + ", ".join(n for n in group_options("experiment") if experiment_report(n)),
+                )
+            a.title = a.title or node.get("name")
+            if a.at_time is None and node.get("at_times"):
+                a.at_time = ",".join(str(t) for t in node["at_times"])
+            a.section = a.section or [Path(p) for p in node.get("extra_sections") or []]
+            a.html = a.html or bool(node.get("html"))
+            question = node.get("question")
         try:
             at_times = [float(t) for t in a.at_time.split(",")] if a.at_time else None
         except ValueError:
@@ -559,7 +613,9 @@ def main(argv=None) -> int:
             )
     except S.ConfigError as e:
         return refuse("nvs-report", e)
-    path, df, problems = write_report(a.results_dir, out, a.title, a.section, at_times, html=a.html)
+    path, df, problems = write_report(
+        a.results_dir, out, a.title, a.section, at_times, html=a.html, question=question
+    )
     n_failed = int((df.status != STATUS_OK).sum()) if not df.empty else 0
     print(
         f"[nvs-report] {len(df)} cells, {n_failed} failed -> report: {path}"

@@ -553,3 +553,30 @@ def test_git_info_records_a_commit_only_for_a_checkout_of_this_folder(tmp_path):
     inner = tmp_path / "venv" / "site-packages" / "nvsbench"
     inner.mkdir(parents=True)
     assert git_info(inner) == {"commit": None, "dirty": None}
+
+
+def test_equal_time_finds_its_reference_on_a_scene_that_names_its_digest(tmp_path):
+    """The scene configs name the dataset digest they expect (``expected_digest``), which a
+    record's config leaves out; the calibration must match the reference record all the same
+    (it compares the same identity keys the record keeps)."""
+    from records_helpers import record, write_record
+
+    from nvsbench.bench.cell import budget as B
+    from nvsbench.bench.cell.run import identity_config
+    from nvsbench.bench.perf.cells import compose_cell
+
+    base = ["scene=lego_truck", "threads=1"]
+    ref_cfg = compose_cell("plenoxels", "quadrature", [*base, "budget=quick"])
+    assert "expected_digest" in ref_cfg.scene  # the case at hand
+    conf = identity_config(ref_cfg, "cpu")
+    rec = record("plenoxels", "quadrature", conf, "plenoxels-quadrature-ref", scene="lego_truck")
+    rec |= {"train": {"steps_done": 100}, "timing": {"train_s": 10.0}, "budget": "quick"}
+    rec["metrics"] = {"psnr": 20.0, "ssim": 0.9}
+    write_record(tmp_path, rec)
+    cfg = compose_cell(
+        "plenoxels",
+        "quadrature",
+        [*base, "budget=equal_time", f"budget.calibrate_from={tmp_path}", "budget.wall_s=5"],
+    )
+    steps, source = B.wall_time_steps(cfg)  # an older record (no cost): its wall seconds
+    assert (steps, source["record"]) == (50, "plenoxels-quadrature-ref")

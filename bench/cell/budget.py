@@ -64,8 +64,9 @@ def wall_time_steps(cfg: DictConfig) -> tuple[int, dict]:
             "budget.wall_s needs budget.calibrate_from (a results dir of the "
             "equal-steps sweep) and budget.reference (its budget name)"
         )
-    want = suite.location_free(OmegaConf.to_container(cfg, resolve=True))  # suite hook
-    want["field"].pop("steps", None)
+    from nvsbench.bench.cell.run import identity_parts  # the keys a record's config keeps
+
+    want = suite.location_free(identity_parts(OmegaConf.to_container(cfg, resolve=True)))
     device = resolve_device(cfg.device)
     records, _ = R.find_records(root / str(cfg.scene.name)) if root.exists() else ([], [])
     for rec in records:

@@ -67,11 +67,10 @@ NON_IDENTITY_KEYS = (
 CONFIG_DIR = str(CONFIG_ROOT)
 
 
-def identity_config(cfg: DictConfig, device: str) -> dict:
-    """What the cell measures: the resolved config less where/how-often keys, with the field's
-    per-budget step table replaced by the steps this cell trains (so retuning another budget's
-    steps does not invalidate this cell's record)."""
-    conf = OmegaConf.to_container(cfg, resolve=True)
+def identity_parts(conf: dict) -> dict:
+    """A resolved config (a plain dict, changed in place) less what does not decide what a
+    cell measures; :func:`identity_config` and the equal-time calibration's match of a
+    reference record (bench/cell/budget.py) both use it, so the two agree."""
     for k in NON_IDENTITY_KEYS:
         conf.pop(k, None)
     conf["field"].pop("steps", None)
@@ -83,6 +82,14 @@ def identity_config(cfg: DictConfig, device: str) -> dict:
         conf["integrator"]["impl"].pop("backend", None)
     if not conf.get("compile"):  # eager cells keep the hash they had before the key existed
         conf.pop("compile", None)
+    return conf
+
+
+def identity_config(cfg: DictConfig, device: str) -> dict:
+    """What the cell measures: the resolved config less where/how-often keys, with the field's
+    per-budget step table replaced by the steps this cell trains (so retuning another budget's
+    steps does not invalidate this cell's record)."""
+    conf = identity_parts(OmegaConf.to_container(cfg, resolve=True))
     try:
         conf["train_steps"] = resolve_steps(cfg)
     except ValueError:  # reported when the cell trains, as that cell's failure

@@ -88,10 +88,12 @@ def test_sweep_runs_one_cell_per_found_scene_and_field(suite_sweep):
     ]
     assert all(r["status"] == "ok" for r in recs)
     # Deterministic per-scene folders; the suite's location is not part of a cell's identity.
-    assert sorted(p.name for p in (out / "results").iterdir() if not p.name.startswith(".")) == [
+    folders = (out / "results").iterdir()
+    assert sorted(p.name for p in folders if p.is_dir() and not p.name.startswith(".")) == [
         "lego",
         "ship",
     ]
+    assert (out / "results" / "nvs_command.json").is_file()  # beside them, what made them
     for r in recs:
         assert "path" not in r["config"]["scene"] and "suite_root" not in r["config"]
         assert r["dataset"]["root"] == r["scene"]

@@ -580,3 +580,39 @@ def test_equal_time_finds_its_reference_on_a_scene_that_names_its_digest(tmp_pat
     )
     steps, source = B.wall_time_steps(cfg)  # an older record (no cost): its wall seconds
     assert (steps, source["record"]) == (50, "plenoxels-quadrature-ref")
+
+
+def test_equal_time_calibrates_from_a_reports_reference_records(tmp_path):
+    """``budget.calibrate_from`` may name reference records (what a committed report keeps):
+    the same steps as from the results folder they were exported from."""
+    from records_helpers import record, write_record
+
+    from nvsbench.bench.cell import budget as B
+    from nvsbench.bench.cell.run import identity_config
+    from nvsbench.bench.perf.cells import compose_cell
+    from nvsbench.bench.records.reference import write_reference
+    from nvsbench.bench.records.results import find_records
+
+    base = ["scene=lego_truck", "threads=1"]
+    conf = identity_config(compose_cell("plenoxels", "quadrature", [*base, "budget=quick"]), "cpu")
+    rec = record("plenoxels", "quadrature", conf, "plenoxels-quadrature-ref", scene="lego_truck")
+    rec |= {"train": {"steps_done": 100}, "timing": {"train_s": 10.0}, "budget": "quick"}
+    rec["metrics"] = {"psnr": 20.0, "ssim": 0.9}
+    write_record(tmp_path / "results", rec)
+    ref = write_reference(find_records(tmp_path / "results")[0], tmp_path / "r.records.json.gz")
+    got = []
+    for source in (tmp_path / "results", ref):
+        cfg = compose_cell(
+            "plenoxels",
+            "quadrature",
+            [*base, "budget=equal_time", f"budget.calibrate_from={source}", "budget.wall_s=5"],
+        )
+        got.append(B.wall_time_steps(cfg)[0])
+    assert got == [50, 50]
+    bad = tmp_path / "bad.records.json.gz"
+    bad.write_bytes(b"not records")
+    cfg = compose_cell(
+        "plenoxels", "quadrature", [*base, "budget=equal_time", f"budget.calibrate_from={bad}"]
+    )
+    with pytest.raises(ValueError, match="budget.calibrate_from: .*not a reference records"):
+        B.wall_time_steps(cfg)

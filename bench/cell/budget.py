@@ -68,7 +68,7 @@ def wall_time_steps(cfg: DictConfig) -> tuple[int, dict]:
 
     want = suite.location_free(identity_parts(OmegaConf.to_container(cfg, resolve=True)))
     device = resolve_device(cfg.device)
-    records, _ = R.find_records(root / str(cfg.scene.name)) if root.exists() else ([], [])
+    records = calibration_records(root, str(cfg.scene.name))
     for rec in records:
         c = rec["config"]
         if (
@@ -106,6 +106,21 @@ def wall_time_steps(cfg: DictConfig) -> tuple[int, dict]:
         f"{ref_budget!r} under {root}/{cfg.scene.name}: run that sweep first (its "
         f"results_dir must be budget.calibrate_from) or set budget.steps=N"
     )
+
+
+def calibration_records(root: Path, scene: str) -> list:
+    """The records a calibration reads: ``root/SCENE`` of a results folder, or the records of
+    SCENE in a report's reference records (``reports/equal_cost.records.json.gz``: a fresh
+    clone calibrates from what the committed report measured, with no sweep run first)."""
+    if root.is_file():
+        from nvsbench.bench.records.reference import Unusable, load_side
+
+        try:
+            side = load_side(root)
+        except Unusable as e:
+            raise ValueError(f"budget.calibrate_from: {e}") from e
+        return [r for r in side.records if str(r.get("scene")) == scene]
+    return R.find_records(root / scene)[0] if root.exists() else []
 
 
 def idle_reference_seconds(

@@ -189,7 +189,9 @@ BUDGET = {
     "test_views": integer(1, null=True, note="null: all test views"),
     "wall_s": number(gt=0, null=True, required=False, note="equal wall time"),
     "reference": text(null=True, required=False, note="the budget wall_s is calibrated from"),
-    "calibrate_from": text(null=True, required=False, note="results dir of that sweep"),
+    "calibrate_from": text(
+        null=True, required=False, note="results dir of that sweep, or its reference records"
+    ),
     "idle_reference_ms": number(
         gt=0, null=True, required=False, note="reference's idle wall ms (nvs-perf --reference)"
     ),
@@ -202,7 +204,7 @@ BUDGET = {
 # What an equal-wall-time budget (wall_s set) needs besides (bench.cell.budget.wall_time_steps).
 WALL_TIME_NEEDS = {
     "reference": "the budget name whose records calibrate the steps (e.g. quick)",
-    "calibrate_from": "the results dir of that equal-steps sweep",
+    "calibrate_from": "the results dir of that equal-steps sweep, or its .records.json.gz",
 }
 
 

@@ -1,10 +1,15 @@
 # @package _global_
 # Equal-wall-time integrator study: the equal_cost cells again, each trained for about
-# budget.wall_s seconds (steps scaled from its equal-steps record in results/equal_cost, so
-# run experiment=equal_cost first, with the same launcher settings).
+# budget.wall_s seconds, its steps scaled from its equal-steps record in the committed
+# reports/equal_cost.records.json.gz (so the command runs as written on a fresh clone and gives
+# every machine the same step counts; budget.calibrate_from=results/equal_cost calibrates from
+# a local equal_cost sweep instead).
 defaults:
   - override /scene: lego_truck
   - override /budget: equal_time
+
+budget:
+  calibrate_from: reports/equal_cost.records.json.gz
 
 # One torch thread: cost units on the CPU clock and idle seconds from the reference's CPU
 # time (docs/design.md §10), as the committed reports ran.

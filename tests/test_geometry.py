@@ -342,7 +342,10 @@ def test_the_report_geometry_section_renders_from_synthetic_records(tmp_path):
     assert len(sel) == 1
     r = sel.iloc[0]
     assert (r["A is"], r["A's PSNR is"], r["opposite"]) == ("better", "worse", "yes")
-    assert "Opposite colour and geometry verdicts: 2 of" in section
+    line = next(ln for ln in section.splitlines() if ln.startswith("Opposite colour"))
+    # each named with the field (or integrator) its pair shares
+    assert line.startswith("Opposite colour and geometry verdicts: 2 of")
+    assert "nerf: ours_trapezoid vs quadrature (depth error)" in line, line
     files = out.parent / "toy_files"
     assert (files / "toy_depth_heatmap.png").stat().st_size > 0
     assert (files / "toy_geometry_grid.png").stat().st_size > 0
@@ -409,3 +412,16 @@ def test_export_and_compare_recheck_the_geometry_verdicts(tmp_path):
     assert report.main(["export", str(results(tmp_path / "old")), str(old)]) == 0
     rc, out, _ = run_compare(str(old), str(tmp_path / "same"), "--full")
     assert rc == 0 and "Geometry not in the reference" in out
+
+
+def test_the_opposite_verdicts_line_names_a_dozen_and_counts_the_rest():
+    from nvsbench.bench.report.geometry import OPPOSITE_NAMED, opposite_line
+
+    rows = [{"field": "dvgo", "A": f"a{k}", "B": "b", "figure": "floaters"} for k in range(20)]
+    line = opposite_line(rows, 40, "x.csv")
+    assert line.startswith("Opposite colour and geometry verdicts: 20 of 40: dvgo: a0 vs b")
+    assert line.count(" vs ") == OPPOSITE_NAMED == 12
+    assert line.endswith(f"; and {20 - OPPOSITE_NAMED} more (x.csv, column opposite).")
+    assert opposite_line([], 5, "x.csv") == "Opposite colour and geometry verdicts: 0 of 5."
+    one = [{"integrator": "quadrature", "n_color": 8, "A": "nerf", "B": "dvgo", "figure": "f"}]
+    assert opposite_line(one, 1, "x.csv").endswith(": quadrature n_color=8: nerf vs dvgo (f).")

@@ -175,6 +175,27 @@ def geometry_matrices(rows: list[dict]) -> str:
     return "\n".join(parts).rstrip()
 
 
+OPPOSITE_NAMED = 12  # the opposite verdicts named in the section's line; the CSV has them all
+
+
+def opposite_line(opposite: list[dict], n: int, csv_name: str) -> str:
+    """How many verdicts on geometry are opposite to the PSNR verdict, the first
+    :data:`OPPOSITE_NAMED` named with the field (or integrator) their pair shares."""
+
+    def name(r: dict) -> str:
+        shared = r.get("field") if "field" in r else r.get("integrator")
+        budget = f" n_color={r['n_color']}" if "n_color" in r else ""
+        return f"{shared}{budget}: {r['A']} vs {r['B']} ({r['figure']})"
+
+    if not opposite:
+        return f"Opposite colour and geometry verdicts: 0 of {n}."
+    named = "; ".join(name(r) for r in opposite[:OPPOSITE_NAMED])
+    more = len(opposite) - OPPOSITE_NAMED
+    return f"Opposite colour and geometry verdicts: {len(opposite)} of {n}: {named}" + (
+        f"; and {more} more ({csv_name}, column opposite)." if more > 0 else "."
+    )
+
+
 def _rel(path: Path, start: Path) -> str:
     return os.path.relpath(path, start).replace(os.sep, "/")
 
@@ -364,12 +385,7 @@ def _scene_lines(scene, g: pd.DataFrame, fig_dir: Path, md_dir: Path) -> list[st
                 geometry_matrices(rows),
                 f"Every pair's depth-error and floaters verdicts, {len(rows)} in all",
             ),
-            f"Opposite colour and geometry verdicts: {len(opposite)} of {len(rows)}"
-            + (
-                ": " + "; ".join(f"{r['A']} vs {r['B']} ({r['figure']})" for r in opposite) + "."
-                if opposite
-                else "."
-            ),
+            opposite_line(opposite, len(rows), csv.name),
             "",
         ]
     scale = G.scene_scale(g.aabb.iloc[0]) if g.aabb.iloc[0] is not None else 1.0

@@ -10,6 +10,11 @@ defaults:
 
 budget:
   calibrate_from: reports/equal_cost.records.json.gz
+  # Idle seconds per reference unit from those records (the median of their reference CPU time
+  # at one thread, 3.37 ms), not the budget's 7.0 ms constant: measured on an earlier machine,
+  # it gave this one's cells about half the seconds asked (their own cost.idle_s: 10-12 s of
+  # wall_s 20).
+  idle_reference_ms: null
 
 # One torch thread: cost units on the CPU clock and idle seconds from the reference's CPU
 # time (docs/design.md §10), as the committed reports ran.

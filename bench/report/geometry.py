@@ -28,7 +28,13 @@ from nvsbench.bench.report.figures import (
     view_files,
 )
 from nvsbench.bench.report.frame import budget_swept, pooled_per_view
-from nvsbench.bench.report.tables import comparison_columns, fold, heat_frame, heat_table
+from nvsbench.bench.report.tables import (
+    comparison_columns,
+    fold,
+    heat_frame,
+    heat_table,
+    triangular_table,
+)
 from nvsbench.bench.stats import geometry as G
 from nvsbench.bench.stats import verdicts as V
 
@@ -149,29 +155,20 @@ def geometry_matrices(rows: list[dict]) -> str:
         same = "field" if "field" in r else "integrator"
         key = (r.get("n_color"), same, r[same])
         found.setdefault(key, {}).setdefault((r["A"], r["B"]), {})[r["figure"]] = r
+
+    def entry(figs: dict) -> str:
+        return " / ".join(
+            f"{f['Δ (A − B)']} {GEOMETRY_MARKS.get(f['A is'], '·')}"
+            + ("†" if f["opposite"] else "")
+            if (f := figs.get(LABELS[k]))
+            else "–"
+            for k in VERDICT_METRICS
+        )
+
     parts = []
     for (n, same, value), pairs in found.items():
-        a_names = sorted({a for a, _ in pairs})
-        b_names = sorted({b for _, b in pairs})
-        table = []
-        for a in a_names:
-            row = {f"A \\ B ({'integrators' if same == 'field' else 'fields'})": a}
-            for b in b_names:
-                figs = pairs.get((a, b))
-                row[b] = (
-                    ""
-                    if figs is None
-                    else " / ".join(
-                        f"{f['Δ (A − B)']} {GEOMETRY_MARKS.get(f['A is'], '·')}"
-                        + ("†" if f["opposite"] else "")
-                        if (f := figs.get(LABELS[k]))
-                        else "–"
-                        for k in VERDICT_METRICS
-                    )
-                )
-            table.append(row)
         head = f"{same} `{value}`" + (f", n_color={n}" if n is not None else "") + ":"
-        parts += [head, "", pd.DataFrame(table).to_markdown(index=False, disable_numparse=True), ""]
+        parts += [head, "", triangular_table(same, pairs, entry), ""]
     return "\n".join(parts).rstrip()
 
 

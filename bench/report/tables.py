@@ -323,28 +323,30 @@ def paired_matrices(ok: pd.DataFrame) -> str | None:
         + (f"; every entry pairs {ns.pop()} views × seeds." if one_n else "; n: views × seeds."),
         "",
     ]
+
+    def entry(c) -> str:
+        return f"{c.mean:+.2f} [{c.low:+.2f}, {c.high:+.2f}] " + (
+            f"{VERDICT_MARKS.get(c.verdict, '·')}" + ("" if one_n else f" n={c.n}")
+        )
+
     for (same, value), pairs in found.items():
-        a_names = sorted({a for a, _ in pairs})
-        b_names = sorted({b for _, b in pairs})
-        rows = []
-        for a in a_names:
-            row = {f"A \\ B ({'integrators' if same == 'field' else 'fields'})": a}
-            for b in b_names:
-                c = pairs.get((a, b))
-                row[b] = (
-                    ""
-                    if c is None
-                    else f"{c.mean:+.2f} [{c.low:+.2f}, {c.high:+.2f}] "
-                    f"{VERDICT_MARKS.get(c.verdict, '·')}" + ("" if one_n else f" n={c.n}")
-                )
-            rows.append(row)
-        parts += [
-            f"{same} `{value}`:",
-            "",
-            pd.DataFrame(rows).to_markdown(index=False, disable_numparse=True),
-            "",
-        ]
+        parts += [f"{same} `{value}`:", "", triangular_table(same, pairs, entry), ""]
     return "\n".join(parts).rstrip()
+
+
+def triangular_table(same: str, pairs: dict, entry) -> str:
+    """One pairs matrix as markdown: A down, B across (``same`` is what the pair shares, so
+    the others are integrators for a field and fields for an integrator), ``entry(value)``
+    for each pair in ``pairs`` ``{(A, B): value}``, blank where there is none."""
+    a_names = sorted({a for a, _ in pairs})
+    b_names = sorted({b for _, b in pairs})
+    rows = []
+    for a in a_names:
+        row = {f"A \\ B ({'integrators' if same == 'field' else 'fields'})": a}
+        for b in b_names:
+            row[b] = "" if (a, b) not in pairs else entry(pairs[(a, b)])
+        rows.append(row)
+    return pd.DataFrame(rows).to_markdown(index=False, disable_numparse=True)
 
 
 def paired_comparisons_by_budget(ok: pd.DataFrame) -> str | None:

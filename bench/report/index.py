@@ -20,8 +20,8 @@ from nvsbench.bench.config.catalog import experiment_report, group_options
 from nvsbench.bench.records.reference import REFERENCE_SUFFIX, Unusable, load_side
 from nvsbench.bench.records.results import STATUS_OK
 from nvsbench.bench.report.frame import records_frame
+from nvsbench.bench.report.header import dataset_names, sample_overrides, thread_counts
 from nvsbench.bench.report.tables import takeaway
-from nvsbench.bench.report.writer import sample_overrides
 
 INDEX_NAME = "index"
 _DIGEST = re.compile(r"datasets \(scene, sha256 of its files\): (.+)$", re.M)
@@ -43,18 +43,7 @@ def _cost(records: list[dict]) -> tuple[int, float, float, str]:
     and the torch thread counts."""
     cpu = sum(float((r.get("timing") or {}).get("cpu_s") or 0.0) for r in records)
     wall = sum(float((r.get("timing") or {}).get("total_s") or 0.0) for r in records)
-    threads = sorted({str((r.get("machine") or {}).get("torch_threads", "?")) for r in records})
-    return len(records), cpu / 3600, wall / 3600, ", ".join(threads)
-
-
-def _datasets(records: list[dict]) -> str:
-    pairs = sorted(
-        {
-            f"{r.get('scene')} {((r.get('dataset') or {}).get('files_sha256') or '?')[:12]}"
-            for r in records
-        }
-    )
-    return ", ".join(pairs)
+    return len(records), cpu / 3600, wall / 3600, ", ".join(thread_counts(records))
 
 
 def _old_digests(report: Path) -> str:
@@ -82,7 +71,7 @@ def entry(reports: Path, name: str, node: dict) -> dict:
     ok = df[df.status == STATUS_OK]
     e["cells"], e["cpu_h"], e["wall_h"], e["threads"] = _cost(side.records)
     e["failed"] = int((df.status != STATUS_OK).sum())
-    e["datasets"] = _datasets(side.records)
+    e["datasets"] = ", ".join(dataset_names(side.records))
     e["commands"] = [c["command"] for c in side.commands]
     e["sample"] = sample_overrides(side.records)
     e["verdicts"] = [

@@ -60,7 +60,13 @@ def read_commands(results_dir: Path) -> list[dict]:
         data = json.loads(p.read_text())
     except (OSError, ValueError):
         return []
-    return [c for c in data.get("commands", []) if isinstance(c, dict) and c.get("command")]
+    return valid_commands(data.get("commands"))
+
+
+def valid_commands(items) -> list[dict]:
+    """The entries of a commands list (a results folder's or a reference file's) that name a
+    command; anything else in it is ignored."""
+    return [c for c in items or [] if isinstance(c, dict) and c.get("command")]
 
 
 def record_command(results_dir: Path, entry: dict) -> Path:

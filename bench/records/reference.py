@@ -152,5 +152,7 @@ def _read_reference(path: Path) -> Side:
             problems.append(str(e))
             continue
         records.append(rec)
-    commands = [c for c in doc.get("commands") or [] if isinstance(c, dict) and c.get("command")]
+    from nvsbench.bench.records.command import valid_commands
+
+    commands = valid_commands(doc.get("commands"))
     return Side(str(path), records, dict(doc.get("datasets") or {}), problems, commands)
